@@ -1,0 +1,86 @@
+"""The result type every equilibrium solver returns (Newton, FIRE, quick-min)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bonds import bond_energies, bond_forces, bond_state, internal_forces
+from .problem import EquilibriumProblem
+
+
+@dataclass
+class LoadPath:
+    """Equilibrium force–displacement curve, one entry per converged load increment."""
+
+    load_factor: np.ndarray  # (n,) fraction of the target load
+    displacement_mm: np.ndarray  # (n,) imposed displacement magnitude (max |target| × load factor)
+    reaction_kN: np.ndarray  # (n,) total reaction along the imposed direction
+    energy: np.ndarray  # (n,) strain energy, kN·mm
+
+
+@dataclass
+class EquilibriumResult:
+    """Read like scipy.optimize's results: the answer, a flag, a reason, counters."""
+
+    positions: np.ndarray  # (N, 2) deformed, mm
+    displacements: np.ndarray  # (N, 2) mm
+    elongations: np.ndarray  # (M,) δ, mm
+    bond_forces: np.ndarray  # (M,) κ F(δ), kN, tension positive
+    bond_energies: np.ndarray  # (M,) κ U(δ), kN·mm
+    energy: float  # strain energy Σ κ U (+ grounding springs), kN·mm
+    reaction: float  # kN, see reaction_along_imposed
+    reactions: np.ndarray  # (2N,) internal force g(u) − f_ext: zero on free DOFs at equilibrium
+    converged: bool
+    reason: str  # "converged", "max-iterations", "min-increment", "non-finite", "max-steps", ...
+    residual_norm: float  # max |g − f_ext| over free DOFs, kN
+    path: LoadPath | None = None
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def success(self) -> bool:
+        return self.converged
+
+
+def reaction_along_imposed(problem: EquilibriumProblem, g: np.ndarray) -> float:
+    """Total reaction on the prescribed DOFs along the imposed direction (kN).
+
+    Positive when the structure resists the imposed motion. Under force control (no
+    prescribed DOF) it is the total applied load Σ|f|.
+    """
+    targets = problem.prescribed_mm
+    if len(targets) and np.any(targets != 0):
+        return float(np.sum(g[problem.prescribed_dofs] * np.sign(targets)))
+    return float(np.sum(np.abs(problem.applied_forces)))
+
+
+def make_result(problem: EquilibriumProblem, u: np.ndarray, converged: bool, reason: str,
+                stats: dict, path: LoadPath | None = None) -> EquilibriumResult:
+    """Evaluate every output field of a solver at the final displacement u (2N,)."""
+    state = bond_state(problem, u)
+    energies = bond_energies(problem, state)
+    tensions = bond_forces(problem, state)
+    g = internal_forces(problem, u)
+    r = g - problem.applied_forces
+    free = problem.free_dofs
+    energy = float(np.sum(energies))
+    if problem.grounding_stiffness:
+        energy += 0.5 * problem.grounding_stiffness * float(u[free] @ u[free])
+    finite = np.all(np.isfinite(u)) and np.isfinite(energy)
+    if not finite and converged:
+        converged, reason = False, "non-finite"
+    return EquilibriumResult(
+        positions=problem.positions + u.reshape(-1, 2),
+        displacements=u.reshape(-1, 2).copy(),
+        elongations=state.delta,
+        bond_forces=tensions,
+        bond_energies=energies,
+        energy=energy,
+        reaction=reaction_along_imposed(problem, g),
+        reactions=r,
+        converged=bool(converged),
+        reason=reason,
+        residual_norm=float(np.max(np.abs(r[free]))) if len(free) else 0.0,
+        path=path,
+        stats=dict(stats),
+    )
