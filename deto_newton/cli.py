@@ -1,0 +1,133 @@
+"""The `deto` command line: run an optimisation, list the cases, analyse a design."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+import cases
+
+from .analysis import SOLVERS, analyze
+from .errors import SceneError
+from .oc import OptimalityCriteriaError
+from .optimize import optimize
+from .output import read_design_npz
+from .plots import plot_force_displacement
+from .potentials import potential_names
+from .run_output import force_displacement, write_run
+from .scene import load_case
+
+
+class CommandError(Exception):
+    """Bad command-line input: printed as one line, exit status 2."""
+
+
+def _parse_sets(pairs: list[str]) -> dict:
+    overrides = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise CommandError(f"--set {pair!r}: expected key=value, e.g. --set optimization.f=0.35")
+        overrides[key.strip()] = value.strip()
+    return overrides
+
+
+def _load(args) -> object:
+    overrides = _parse_sets(args.set)
+    if args.material is not None:
+        overrides["material"] = args.material
+    return load_case(args.case, **overrides)
+
+
+def _cmd_cases(args) -> int:
+    for name in cases.names():
+        scene = load_case(name)
+        lat = scene.lattice
+        print(f"{name:26s} {lat.nelx}x{lat.nely} ({lat.n_particles} particles), "
+              f"f={scene.optimization.f}, {scene.material.potential}: {scene.description}")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    scene = _load(args)
+    material = scene.material.potential
+    out = Path(args.out) if args.out else Path("runs") / f"{Path(args.case).stem}-{material}-{args.solver}"
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"deto: {scene.name}, {scene.lattice.n_particles} particles, material {material}, "
+          f"solver {args.solver}, output {out}", flush=True)
+    opt = optimize(scene, solver=args.solver, checkpoint=out / "checkpoint.npz", resume=args.resume,
+                   progress=not args.quiet, max_steps=args.max_steps)
+    if opt.equilibrium is None:
+        raise CommandError(f"the first equilibrium failed; nothing to write ({opt.reason})")
+    files = write_run(out, scene, opt, args.solver, {"max_steps": args.max_steps})
+    state = "converged" if opt.converged else f"stopped: {opt.reason}"
+    print(f"deto: {state} after {len(opt.history)} steps in {opt.seconds:.1f} s; "
+          f"U_tot = {opt.equilibrium.energy:.6e} kN·mm")
+    print(f"deto: figures in {out}: " + ", ".join(Path(files[k]).name for k in files if k.endswith("_png")))
+    return 0 if opt.reason != "equilibrium-failed" else 1
+
+
+def _cmd_analyze(args) -> int:
+    scene = _load(args)
+    chi = None
+    if args.design:
+        data = read_design_npz(args.design)
+        if "chi" not in data:
+            raise CommandError(f"--design {args.design}: the file has no 'chi' array")
+        chi = data["chi"]
+    result = analyze(scene, chi=chi, solver=args.solver, trace_path=True)
+    disp, reaction = force_displacement(result)
+    print(f"deto: {scene.name}, material {scene.material.potential}, solver {args.solver}: "
+          f"{result.reason}, U_tot = {result.energy:.6e} kN·mm, reaction = {result.reaction:.6g} kN")
+    print(f"{'displacement_mm':>16} {'reaction_kN':>14}")
+    for d, r in zip(disp, reaction):
+        print(f"{d:16.6g} {r:14.6g}")
+    if args.plot:
+        plot_force_displacement(Path(args.plot), [(scene.material.potential, disp, reaction)])
+        print(f"deto: force–displacement curve in {args.plot}")
+    return 0 if result.converged else 1
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="deto", description="Discrete Element Topology Optimisation with sparse Newton.")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("cases", help="list the built-in cases").set_defaults(func=_cmd_cases)
+
+    def common(p):
+        p.add_argument("case", help="case name (see `deto cases`), a TOML scene or a DETO2D .dat file")
+        p.add_argument("--material", choices=potential_names(), help="bond potential (overrides the case)")
+        p.add_argument("--solver", choices=list(SOLVERS), default="newton")
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a scene setting, e.g. --set optimization.f=0.35 (repeatable)")
+
+    run = sub.add_parser("run", help="optimise a case and write its results and figures")
+    common(run)
+    run.add_argument("--out", help="output folder (default runs/CASE-MATERIAL-SOLVER)")
+    run.add_argument("--max-steps", type=int, help="cap on optimisation steps")
+    run.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint")
+    run.add_argument("--quiet", action="store_true", help="no per-step progress")
+    run.set_defaults(func=_cmd_run)
+
+    ana = sub.add_parser("analyze", help="one equilibrium and its force–displacement curve")
+    common(ana)
+    ana.add_argument("--design", help="design.npz of an earlier run (default: chi = f everywhere)")
+    ana.add_argument("--plot", help="write the force–displacement curve to this PNG")
+    ana.set_defaults(func=_cmd_analyze)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (SceneError, CommandError, OptimalityCriteriaError, FileNotFoundError, ValueError) as exc:
+        print(f"deto: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("deto: interrupted; finished steps are in the checkpoint (use --resume)", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""The DETO optimality-criteria loop: analysis, sensitivities, filter, OC update, repeated."""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from solvers.result import EquilibriumResult
+
+from .analysis import analyze_problem, validate_design
+from .checkpoint import OptimizationState, load_checkpoint, save_checkpoint
+from .filtering import SensitivityFilter
+from .oc import oc_update
+from .scene import Scene, equilibrium_problem
+from .sensitivity import sensitivities
+
+
+@dataclass
+class OptimizationResult:
+    """Final design, per-step history, the final design's equilibrium and why the loop stopped."""
+
+    chi: np.ndarray
+    history: list[dict]
+    equilibrium: EquilibriumResult | None
+    converged: bool
+    reason: str  # "converged" (max |Δχ| < tol), "max-steps", "equilibrium-failed"
+    seconds: float = 0.0
+    stats: dict = field(default_factory=dict)
+
+
+def _fingerprint(scene: Scene, solver: str, options: dict) -> str:
+    text = json.dumps({"scene": scene.to_dict(), "solver": solver, "options": options}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _step_record(step: int, result: EquilibriumResult, chi: np.ndarray, change: float, seconds: float) -> dict:
+    stats = result.stats
+    return {
+        "step": step,
+        "energy": result.energy,
+        "reaction": result.reaction,
+        "volume_fraction": float(np.mean(chi)),
+        "max_change": change,
+        "solver_reason": result.reason,
+        "iterations": int(stats.get("iterations", stats.get("steps", 0))),
+        "factorizations": int(stats.get("factorizations", stats.get("factorisations", 0))),
+        "solver_seconds": float(stats.get("seconds_total", stats.get("seconds", 0.0))),
+        "seconds": seconds,
+    }
+
+
+def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], None] | None = None,
+             checkpoint: str | Path | None = None, resume: bool = False, progress: bool = True,
+             warm_start: bool = True, max_steps: int | None = None, **solver_options) -> OptimizationResult:
+    """Optimise the scene's design by the OC method of the paper (Eq. 5–7).
+
+    Each step solves the equilibrium of the current design with ``solver`` (Newton is
+    warm-started from the previous step unless ``warm_start=False``; damped dynamics
+    restart from the undeformed state as in the paper), computes sensitivities, filters
+    them and updates χ. ``callback(record)`` is called after every step. With
+    ``checkpoint`` the state is saved atomically after every step; ``resume=True``
+    continues from it and ends with exactly the history of an uninterrupted run
+    (the timing columns aside).
+    """
+    opt = scene.optimization
+    steps_cap = opt.max_steps if max_steps is None else int(max_steps)
+    lattice = scene.lattice
+    target_volume = opt.f * lattice.n_particles
+    design_filter = SensitivityFilter.from_lattice(lattice, opt.r_min, opt.beta) if opt.filter else None
+    fingerprint = _fingerprint(scene, solver, solver_options)
+    checkpoint = Path(checkpoint) if checkpoint is not None else None
+    reporter = _progress_reporter(progress, steps_cap)
+
+    if resume and checkpoint is not None and checkpoint.exists():
+        state = load_checkpoint(checkpoint, fingerprint)
+    else:
+        state = OptimizationState(step=0, chi=validate_design(scene, None), displacements=None, history=[])
+    converged = bool(state.history) and state.history[-1]["max_change"] < opt.tol
+    reason = "converged" if converged else "max-steps"
+    started = time.perf_counter()
+    result = None
+    while not converged and state.step < steps_cap:
+        t0 = time.perf_counter()
+        problem = equilibrium_problem(scene, state.chi)
+        warm = state.displacements if (warm_start and solver == "newton") else None
+        result = analyze_problem(problem, scene, solver=solver, warm_start=warm, **solver_options)
+        if not result.converged:
+            reason = "equilibrium-failed"
+            break
+        unit_energies = problem.potential.energy(result.elongations)
+        s = sensitivities(state.chi, lattice.bonds, unit_energies, opt.p)
+        s_hat = design_filter(state.chi, s) if design_filter is not None else s
+        new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=opt.alpha, move=opt.move, chi_min=opt.chi_min)
+        change = float(np.max(np.abs(new_chi - state.chi)))
+        record = _step_record(state.step + 1, result, new_chi, change, time.perf_counter() - t0)
+        state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
+                                  history=state.history + [record])
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, state, fingerprint)
+        reporter(record)
+        if callback is not None:
+            callback(record)
+        if change < opt.tol:
+            converged, reason = True, "converged"
+    reporter(None)
+    final = None
+    if reason != "equilibrium-failed":
+        warm = state.displacements if (warm_start and solver == "newton") else None
+        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=solver, warm_start=warm,
+                                trace_path=True, **solver_options)
+    return OptimizationResult(
+        chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
+        converged=converged, reason=reason,
+        seconds=time.perf_counter() - started, stats={"steps": state.step, "displacements": state.displacements},
+    )
+
+
+def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], None]:
+    """One line per step: a self-overwriting line on a terminal, plain lines otherwise."""
+    import sys
+
+    stream = sys.stderr
+    live = enabled and stream.isatty()
+
+    def report(record):
+        if not enabled:
+            return
+        if record is None:
+            if live:
+                stream.write("\n")
+            return
+        line = (f"step {record['step']:4d}/{total}  U_tot {record['energy']:.6e} kN·mm  "
+                f"reaction {record['reaction']:.4g} kN  change {record['max_change']:.4f}  "
+                f"{record['seconds']:.2f} s")
+        stream.write(("\r" + line) if live else (line + "\n"))
+        stream.flush()
+
+    return report
