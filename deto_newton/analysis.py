@@ -20,18 +20,18 @@ def validate_design(scene: Scene, chi) -> np.ndarray:
         return scene.initial_design()
     chi = np.asarray(chi, dtype=float)
     if chi.shape != (n,):
-        raise SceneError("chi", chi.shape, f"must have one value per particle, shape ({n},)")
+        raise SceneError("chi", chi.shape, f"is the wrong shape: one value per particle, ({n},), is needed")
     chi_min = scene.optimization.chi_min
     bad = ~np.isfinite(chi) | (chi < chi_min * (1 - 1e-12)) | (chi > 1.0)
     if np.any(bad):
         i = int(np.flatnonzero(bad)[0])
-        raise SceneError("chi", float(chi[i]), f"particle {i}: every value must lie in [chi_min, 1] = [{chi_min}, 1]")
+        raise SceneError("chi", float(chi[i]), f"(particle {i}) is outside [chi_min, 1] = [{chi_min}, 1]")
     return chi
 
 
 def solver_function(name: str):
     if name not in SOLVERS:
-        raise SceneError("solver", name, f"allowed: {', '.join(SOLVERS)}")
+        raise SceneError("solver", name, f"is unknown; allowed: {', '.join(SOLVERS)}")
     return SOLVERS[name]
 
 

@@ -18,6 +18,7 @@ from .filtering import SensitivityFilter
 from .oc import oc_update
 from .scene import Scene, equilibrium_problem
 from .sensitivity import sensitivities
+from .thermo import thermo_columns
 
 
 @dataclass
@@ -34,15 +35,19 @@ class OptimizationResult:
 
 
 def _fingerprint(scene: Scene, solver: str, options: dict) -> str:
-    text = json.dumps({"scene": scene.to_dict(), "solver": solver, "options": options}, sort_keys=True, default=str)
+    described = {k: v for k, v in scene.to_dict().items() if k != "source"}  # a moved checkout may resume
+    text = json.dumps({"scene": described, "solver": solver, "options": options}, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()
 
 
-def _step_record(step: int, result: EquilibriumResult, chi: np.ndarray, change: float, seconds: float) -> dict:
+def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: EquilibriumResult,
+                 chi: np.ndarray, change: float, seconds: float) -> dict:
     stats = result.stats
+    internal = result.reactions + applied_forces
     return {
         "step": step,
         "energy": result.energy,
+        "objective": float(np.sum(result.bond_energies)),
         "reaction": result.reaction,
         "volume_fraction": float(np.mean(chi)),
         "max_change": change,
@@ -51,6 +56,7 @@ def _step_record(step: int, result: EquilibriumResult, chi: np.ndarray, change: 
         "factorizations": int(stats.get("factorizations", stats.get("factorisations", 0))),
         "solver_seconds": float(stats.get("seconds_total", stats.get("seconds", 0.0))),
         "seconds": seconds,
+        **thermo_columns(scene.thermo, result.positions, internal),
     }
 
 
@@ -97,7 +103,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         s_hat = design_filter(state.chi, s) if design_filter is not None else s
         new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=opt.alpha, move=opt.move, chi_min=opt.chi_min)
         change = float(np.max(np.abs(new_chi - state.chi)))
-        record = _step_record(state.step + 1, result, new_chi, change, time.perf_counter() - t0)
+        record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
                                   history=state.history + [record])
         if checkpoint is not None:

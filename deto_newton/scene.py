@@ -227,6 +227,7 @@ class Scene:
     forces: np.ndarray  # (Q, 3) float: particle, dof, force kN
     initial_chi: float | np.ndarray | None = None  # None: f everywhere; a float: uniform; an (N,) array
     overrides: dict = field(default_factory=dict)  # every override applied so far
+    thermo: tuple = ()  # (quantity, particle) pairs recorded each optimisation step, see deto_newton.thermo
     _raw: dict = field(default_factory=dict, repr=False)
     _origins: dict = field(default_factory=dict, repr=False)
 
