@@ -1,0 +1,448 @@
+"""Shared machinery of the damped-dynamics solvers (quick-min, FIRE).
+
+The protocol is the paper's (DESIGN.md, "Damped dynamics"): start from the undeformed
+state, ramp each prescribed DOF toward its target at ``rate`` mm/µs of simulated time,
+cap each step so that no coordinate moves more than ``dmax`` mm, and stop once every
+target is reached and the relative strain-energy change |U − U_prev| / U_prev, averaged
+over blocks of ``average`` steps, is below ``etol``.
+
+An integrator (:class:`solvers.quickmin.QuickMin`, :class:`solvers.fire.Fire`) only says
+how one step moves the state; :func:`run` holds the loop, the convergence test, the
+monitor and the bookkeeping, in one place, for both.
+
+Units: mm, kN, mg, µs (F/m in kN/mg is an acceleration in mm/µs²).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+from .problem import EquilibriumProblem
+from .result import EquilibriumResult, LoadPath, make_result, reaction_along_imposed
+
+RESET_DELAY = 10  # steps after a velocity reset before the energy criterion is checked
+PATH_POINTS = 50  # load-path samples along the ramp when trace_path=True
+ACCUMULATE = ("sparse", "bincount")
+
+
+# --- forces ------------------------------------------------------------------------------
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> float:
+    """a·b for 1-D arrays without BLAS: OpenBLAS threads its dot above ~10^4 entries, and
+    when the other cores are busy that stalls every step (2.5–10× slower per step at
+    N = 25,000, measured); einsum's own loop costs ~10 µs more per call there."""
+    return float(np.einsum("i,i->", a, b))
+
+
+
+@dataclass(frozen=True, eq=False)
+class ForceField:
+    """Per-step force and energy evaluation with every index array precomputed.
+
+    Works on a flat (2N,) displacement vector. Bond kinematics are those of
+    :mod:`solvers.bonds`, evaluated on x and y components separately, in preallocated
+    (M,) work buffers (a single ForceField is not thread-safe). ``accumulate="sparse"``
+    gathers bond vectors with the (M, N) transposed incidence matrix and scatters bond
+    forces with the (N, M) incidence matrix; ``"bincount"`` uses ``take`` and
+    ``np.bincount``. Sparse is the faster at every size benchmarked
+    (benchmarks/bench_dynamics.py) and the default.
+    """
+
+    problem: EquilibriumProblem
+    bond_i: np.ndarray  # (M,) first particle of each bond
+    bond_j: np.ndarray  # (M,) second particle
+    d0x: np.ndarray  # (M,) undeformed bond vector i -> j, mm
+    d0y: np.ndarray
+    n0x: np.ndarray  # (M,) undeformed unit bond vector
+    n0y: np.ndarray
+    constrained: np.ndarray  # fixed and prescribed DOFs, whose force is zeroed
+    free_mask: np.ndarray  # (2N,) 1.0 on free DOFs, 0.0 elsewhere
+    incidence: sp.csr_matrix | None  # (N, M): +1 at (j, b), −1 at (i, b)
+    incidence_t: sp.csr_matrix | None  # (M, N): row b gives x_j − x_i
+    buffers: tuple  # two (M,) work arrays
+    accumulate: str
+
+    @classmethod
+    def build(cls, problem: EquilibriumProblem, accumulate: str = "sparse") -> "ForceField":
+        if accumulate not in ACCUMULATE:
+            raise ValueError(f"accumulate={accumulate!r}: allowed {', '.join(ACCUMULATE)}")
+        i = np.ascontiguousarray(problem.bonds[:, 0], dtype=np.intp)
+        j = np.ascontiguousarray(problem.bonds[:, 1], dtype=np.intp)
+        d0 = problem.positions[j] - problem.positions[i]
+        n, m = problem.n_particles, len(i)
+        incidence = incidence_t = None
+        if accumulate == "sparse":
+            bonds = np.arange(m)
+            incidence = sp.csr_matrix(
+                (np.r_[np.ones(m), -np.ones(m)], (np.r_[j, i], np.r_[bonds, bonds])), shape=(n, m)
+            )
+            incidence_t = incidence.T.tocsr()
+        free_mask = np.zeros(problem.n_dofs)
+        free_mask[problem.free_dofs] = 1.0
+        return cls(
+            problem=problem, bond_i=i, bond_j=j,
+            d0x=d0[:, 0].copy(), d0y=d0[:, 1].copy(),
+            n0x=d0[:, 0] / problem.rest_lengths, n0y=d0[:, 1] / problem.rest_lengths,
+            constrained=np.asarray(problem.constrained_dofs, dtype=np.intp), free_mask=free_mask,
+            incidence=incidence, incidence_t=incidence_t, buffers=(np.empty(m), np.empty(m)),
+            accumulate=accumulate,
+        )
+
+    def _differences(self, values: np.ndarray) -> np.ndarray:
+        """(M,) values[j] − values[i] for an (N,) array."""
+        if self.incidence_t is not None:
+            return self.incidence_t @ values
+        return values.take(self.bond_j) - values.take(self.bond_i)
+
+    def _scatter(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+        """(2N,) Σ over bonds of +f at end j and −f at end i."""
+        g = np.empty(self.problem.n_dofs)
+        if self.incidence is not None:
+            g[0::2] = self.incidence @ fx
+            g[1::2] = self.incidence @ fy
+        else:
+            n = self.problem.n_particles
+            i, j = self.bond_i, self.bond_j
+            g[0::2] = np.bincount(j, fx, n) - np.bincount(i, fx, n)
+            g[1::2] = np.bincount(j, fy, n) - np.bincount(i, fy, n)
+        return g
+
+    def _internal(self, u: np.ndarray, with_energy: bool) -> tuple[np.ndarray, float]:
+        """(g = ∂U/∂u (2N,), strain energy U or nan) at displacement u."""
+        p = self.problem
+        work, delta = self.buffers
+        if p.geometric_nonlinearity:
+            dx = self._differences(u[0::2])  # current bond vectors d0 + (u_j − u_i): adding the
+            dy = self._differences(u[1::2])  # small displacement difference keeps δ accurate
+            dx += self.d0x
+            dy += self.d0y
+            np.multiply(dx, dx, out=work)
+            np.multiply(dy, dy, out=delta)
+            np.add(work, delta, out=work)
+            length = np.sqrt(work, out=work)
+            np.subtract(length, p.rest_lengths, out=delta)
+            scale = p.potential.force(delta)
+            np.multiply(scale, p.kappa, out=scale)
+            np.divide(scale, length, out=scale)  # tension / current length
+            np.multiply(dx, scale, out=dx)
+            np.multiply(dy, scale, out=dy)
+            g = self._scatter(dx, dy)
+        else:
+            dux = self._differences(u[0::2])
+            duy = self._differences(u[1::2])
+            np.multiply(self.n0x, dux, out=delta)
+            np.multiply(self.n0y, duy, out=work)
+            np.add(delta, work, out=delta)
+            tension = p.potential.force(delta)
+            np.multiply(tension, p.kappa, out=tension)
+            g = self._scatter(np.multiply(tension, self.n0x, out=dux), np.multiply(tension, self.n0y, out=duy))
+        energy = math.nan
+        if with_energy:
+            energy = dot(p.kappa, p.potential.energy(delta))
+        if p.grounding_stiffness:
+            uf = u * self.free_mask
+            g += p.grounding_stiffness * uf
+            if with_energy:
+                energy += 0.5 * p.grounding_stiffness * dot(uf, uf)
+        return g, energy
+
+    def evaluate(self, u: np.ndarray, with_energy: bool = False) -> tuple[np.ndarray, float]:
+        """Force F = −∂Π/∂u (2N,), zero on fixed and prescribed DOFs, and the strain energy U
+        (nan unless ``with_energy``): one bond-kinematics pass for both.
+
+        The monitor watches U, not Π = U − f_ext·u: under force control Π is flat at the
+        minimum (its error is quadratic in the displacement error, U's is linear), so a
+        relative-change test on Π stops 10–100× farther from equilibrium (measured).
+        """
+        g, energy = self._internal(u, with_energy)
+        force = self.problem.applied_forces - g
+        force[self.constrained] = 0.0
+        return force, energy
+
+    def internal_forces(self, u: np.ndarray) -> np.ndarray:
+        """(2N,) ∂U/∂u including constrained DOFs (for reactions)."""
+        return self._internal(u, False)[0]
+
+    def strain_energy(self, u: np.ndarray) -> float:
+        return self._internal(u, True)[1]
+
+
+# --- the imposed-displacement ramp ------------------------------------------------------
+
+
+@dataclass
+class Ramp:
+    """Prescribed DOFs moving toward their targets at ``rate`` mm/µs, each clamped at its own
+    target (a DOF with a smaller target gets there earlier)."""
+
+    dofs: np.ndarray
+    targets: np.ndarray  # mm
+    rate: float  # mm/µs
+    reached: bool = False
+
+    def start(self, u: np.ndarray, load_factor: float) -> None:
+        u[self.dofs] = load_factor * self.targets
+        self.reached = bool(np.all(u[self.dofs] == self.targets))
+
+    def advance(self, u: np.ndarray, dt_us: float) -> None:
+        """Move every prescribed DOF of u by rate·dt toward its target, landing exactly on it."""
+        if self.reached:
+            return
+        current = u[self.dofs]
+        gap = self.targets - current
+        move = self.rate * dt_us
+        arrived = np.abs(gap) <= move * (1.0 + 1e-9)  # no sliver step from round-off in the sum
+        u[self.dofs] = np.where(arrived, self.targets, current + np.sign(gap) * move)
+        self.reached = bool(np.all(arrived))
+
+    def magnitude(self, u: np.ndarray) -> float:
+        """Current imposed displacement magnitude max |u_p|, mm."""
+        return float(np.max(np.abs(u[self.dofs]))) if len(self.dofs) else 0.0
+
+    def load_factor(self, u: np.ndarray) -> float:
+        scale = float(np.max(np.abs(self.targets))) if len(self.targets) else 0.0
+        return self.magnitude(u) / scale if scale > 0 else 1.0
+
+    def nominal_time_us(self, u: np.ndarray) -> float:
+        """Simulated time the ramp still needs, µs."""
+        if self.reached or not len(self.dofs):
+            return 0.0
+        return float(np.max(np.abs(self.targets - u[self.dofs]))) / self.rate
+
+
+# --- the step cap and the convergence monitor -------------------------------------------
+
+
+def capped_step(dt_us: float, max_speed: float, dmax_mm: float) -> float:
+    """dt' = min(dt, dmax / max|v|): no coordinate moves more than dmax in one step.
+
+    ``max_speed`` is the largest velocity component (the LAMMPS convention, which the
+    original code follows), so a particle moves at most √2·dmax.
+    """
+    if max_speed * dt_us > dmax_mm:
+        return dmax_mm / max_speed
+    return dt_us
+
+
+def relative_change(energy: float, previous: float) -> float:
+    """|U − U_prev| / |U_prev|; 0 when both are 0, inf when only U_prev is."""
+    if previous == 0.0:
+        return 0.0 if energy == 0.0 else math.inf
+    return abs(energy - previous) / abs(previous)
+
+
+@dataclass
+class EnergyMonitor:
+    """The paper's averaged relative-energy criterion, fed one strain energy per step."""
+
+    average: int = 10  # steps per block
+    previous: float = math.nan
+    block_sum: float = 0.0
+    block_count: int = 0
+    last_average: float = math.nan  # mean relative change of the last complete block
+
+    def add(self, energy: float) -> float | None:
+        """Record U of this step; return the block mean when a block completes."""
+        previous, self.previous = self.previous, energy
+        if math.isnan(previous):
+            return None
+        self.block_sum += relative_change(energy, previous)
+        self.block_count += 1
+        if self.block_count < self.average:
+            return None
+        self.last_average = self.block_sum / self.block_count
+        self.block_sum, self.block_count = 0.0, 0
+        return self.last_average
+
+
+# --- integrators and progress reports ---------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StepReport:
+    """What one integrator step tells the driver."""
+
+    dt_us: float  # step length actually used (after the d_max cap)
+    velocity_reset: bool  # velocities were zeroed this step
+    stop: str | None = None  # an integrator's own stop reason (FIRE: "max-uphill")
+
+
+class Integrator(Protocol):
+    name: str
+
+    def init(self, n_dofs: int): ...
+
+    def step(self, state, u: np.ndarray, force: np.ndarray, force_sq: float,
+             field: ForceField) -> StepReport: ...
+
+
+@dataclass(frozen=True)
+class Progress:
+    """Handed to ``callback`` every ``callback_every`` steps (one log line's worth)."""
+
+    solver: str
+    step: int
+    time_us: float
+    load_factor: float
+    energy: float  # strain energy, kN·mm (nan while ramping: not evaluated then)
+    max_force: float  # max |F| over free DOFs, kN
+    dt_us: float  # last step length
+    relative_energy_change: float  # last block average (nan before the first block)
+
+    def line(self) -> str:
+        return (f"{self.solver:8s} step {self.step:8d}  t {self.time_us:10.3f} us  "
+                f"load {self.load_factor:6.4f}  U {self.energy:.9e}  fmax {self.max_force:.3e}  "
+                f"dt {self.dt_us:.3e}  dU/U {self.relative_energy_change:.2e}")
+
+
+# --- option checking --------------------------------------------------------------------
+
+
+def reject_unknown(solver: str, unknown: dict, allowed) -> None:
+    """TypeError naming every unknown option (solvers take options through ``**options``)."""
+    if unknown:
+        names = ", ".join(repr(k) for k in sorted(unknown))
+        raise TypeError(f"{solver}.solve: unknown option(s) {names}; allowed: {', '.join(allowed)}")
+
+
+def check_positive(solver: str, **values) -> None:
+    for name, value in values.items():
+        if not (value is not None and np.isfinite(value) and value > 0):
+            raise ValueError(f"{solver}.solve: {name}={value!r} must be a positive finite number")
+
+
+def initial_state(problem: EquilibriumProblem, initial_displacements) -> np.ndarray:
+    """Flat (2N,) starting displacement: zero (undeformed) unless given; fixed DOFs at zero."""
+    u = np.zeros(problem.n_dofs)
+    if initial_displacements is not None:
+        given = np.asarray(initial_displacements, dtype=float).ravel()
+        if given.shape != u.shape or not np.all(np.isfinite(given)):
+            raise ValueError(f"initial_displacements must be {problem.n_dofs} finite values (2N or (N, 2))")
+        u[:] = given
+    u[problem.fixed_dofs] = 0.0
+    return u
+
+
+# --- the driver -------------------------------------------------------------------------
+
+
+@dataclass
+class _Counters:
+    steps: int = 0
+    time_us: float = 0.0
+    velocity_resets: int = 0
+    last_reset: int = 0  # step count right after the last velocity reset (0 = the start)
+    force_evaluations: int = 0
+    energy_evaluations: int = 0
+    ramp_steps: int | None = None  # steps taken when every target was reached
+    path: list = field(default_factory=list)
+
+
+def run(problem: EquilibriumProblem, integrator: Integrator, *, rate: float, etol: float | None,
+        ftol: float | None, average: int, reset_delay: int, max_steps: int | None,
+        callback: Callable[[Progress], object] | None, callback_every: int, trace_path: bool,
+        initial_displacements, initial_load_factor: float, accumulate: str = "sparse") -> EquilibriumResult:
+    """Drive ``integrator`` under the paper's ramp-and-relax protocol; see the module docstring.
+
+    Each step: evaluate F (and U once the targets are reached) at the current state; test
+    convergence; let the integrator move free DOFs; advance the ramp by the step length used.
+    The energy criterion waits ``reset_delay`` steps after a velocity reset; the force
+    criterion (a property of the state alone) only waits for the targets.
+    Stops with reason "converged" (stats["criterion"] "etol" or "ftol"), "max-steps",
+    "non-finite" (returning the last finite state) or an integrator's own reason.
+    """
+    if not 0.0 <= initial_load_factor <= 1.0:
+        raise ValueError(f"initial_load_factor={initial_load_factor!r} must lie in [0, 1]")
+    if average < 1 or reset_delay < 0:
+        raise ValueError(f"average={average!r} must be >= 1 and reset_delay={reset_delay!r} >= 0")
+    force_field = ForceField.build(problem, accumulate)
+    u = initial_state(problem, initial_displacements)
+    ramp = Ramp(problem.prescribed_dofs, problem.prescribed_mm, rate)
+    ramp.start(u, initial_load_factor)
+    if max_steps is None:  # generous: twice the nominal ramp at the initial dt, plus 10^6
+        max_steps = 1_000_000 + 2 * int(ramp.nominal_time_us(u) / integrator.dt)
+    use_etol = bool(etol) and etol > 0
+    state = integrator.init(problem.n_dofs)
+    monitor = EnergyMonitor(average)
+    count = _Counters()
+    last_finite = u.copy()
+    next_path_point = initial_load_factor
+    reason, criterion, dt_used = None, None, 0.0
+    started = time.perf_counter()
+
+    def record_path_point():
+        g = force_field.internal_forces(u)
+        count.path.append((ramp.load_factor(u), ramp.magnitude(u), reaction_along_imposed(problem, g),
+                           force_field.strain_energy(u)))
+
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        while True:
+            settled = ramp.reached
+            if settled and count.ramp_steps is None:
+                count.ramp_steps = count.steps
+            need_energy = settled and use_etol
+            force, energy = force_field.evaluate(u, need_energy)
+            count.force_evaluations += 1
+            count.energy_evaluations += need_energy
+            force_sq = dot(force, force)
+            if not math.isfinite(force_sq) or (need_energy and not math.isfinite(energy)):
+                reason, u = "non-finite", last_finite
+                break
+            block_mean = monitor.add(energy) if need_energy else None
+            eligible = settled and count.steps - count.last_reset >= reset_delay
+            if eligible and block_mean is not None and block_mean < etol:
+                reason, criterion = "converged", "etol"
+            elif settled and ftol is not None and np.max(np.abs(force)) < ftol:
+                reason, criterion = "converged", "ftol"
+            if callback is not None and (count.steps % callback_every == 0 or reason):
+                callback(Progress(integrator.name, count.steps, count.time_us, ramp.load_factor(u), energy,
+                                  float(np.max(np.abs(force))), dt_used, monitor.last_average))
+            if trace_path and not settled and ramp.load_factor(u) >= next_path_point:
+                record_path_point()
+                next_path_point += 1.0 / PATH_POINTS
+            if reason:
+                break
+            if count.steps >= max_steps:
+                reason = "max-steps"
+                break
+            np.copyto(last_finite, u)
+            report = integrator.step(state, u, force, force_sq, force_field)
+            dt_used = report.dt_us
+            ramp.advance(u, dt_used)
+            count.steps += 1
+            count.time_us += dt_used
+            if report.velocity_reset:
+                count.velocity_resets += 1
+                count.last_reset = count.steps
+            if report.stop:
+                reason = report.stop
+                break
+        if trace_path and reason != "non-finite":
+            record_path_point()
+        path = None
+        if trace_path and count.path:
+            cols = np.array(count.path, dtype=float).T
+            path = LoadPath(load_factor=cols[0], displacement_mm=cols[1], reaction_kN=cols[2], energy=cols[3])
+        stats = {
+            "solver": integrator.name,
+            "steps": count.steps,
+            "simulated_time_us": count.time_us,
+            "seconds": time.perf_counter() - started,
+            "velocity_resets": count.velocity_resets,
+            "force_evaluations": count.force_evaluations + getattr(state, "extra_force_evaluations", 0),
+            "energy_evaluations": count.energy_evaluations,
+            "ramp_steps": count.ramp_steps,
+            "criterion": criterion,
+            "relative_energy_change": monitor.last_average,
+            "load_factor": ramp.load_factor(u),
+            "dt_final_us": getattr(state, "dt", dt_used),
+        }
+        result = make_result(problem, u, reason == "converged", reason, stats, path)
+    result.stats["seconds"] = time.perf_counter() - started
+    return result
