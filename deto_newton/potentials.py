@@ -12,7 +12,6 @@ from typing import ClassVar
 
 import numpy as np
 
-_LOG2 = np.log(2.0)
 _SERIES_EDGE = 1e-2  # below this |x|, e^x − 1 − x is summed as a series
 
 
@@ -31,13 +30,13 @@ def _exp_minus_one_minus_x(x: np.ndarray) -> np.ndarray:
 
 
 def _log_cosh(x: np.ndarray) -> np.ndarray:
-    """ln cosh x, accurate near 0 and without overflow for large |x|."""
+    """ln cosh x = |x| + ln(1 − m/2) with m = 1 − e^{−2|x|}; a series below |x| = 0.01."""
     ax = np.abs(x)
-    small = ax < 1.0
-    xs = np.where(small, x, 0.0)
-    near_zero = np.log1p(2.0 * np.sinh(0.5 * xs) ** 2)
-    far = ax + np.log1p(np.exp(-2.0 * ax)) - _LOG2
-    return np.where(small, near_zero, far)
+    m = -np.expm1(-2.0 * ax)
+    far = ax + np.log1p(-0.5 * m)
+    x2 = np.minimum(ax, _SERIES_EDGE) ** 2
+    series = x2 * (0.5 - x2 * (1 / 12 - x2 / 45))
+    return np.where(ax < _SERIES_EDGE, series, far)
 
 
 def _sech_squared(x: np.ndarray) -> np.ndarray:

@@ -24,9 +24,10 @@ class BondState:
 
 def bond_state(problem: EquilibriumProblem, u: np.ndarray) -> BondState:
     i, j = problem.bonds[:, 0], problem.bonds[:, 1]
-    d0 = problem.positions[j] - problem.positions[i]
+    # np.take is several times faster than fancy indexing of (N, 2) rows
+    d0 = np.take(problem.positions, j, axis=0) - np.take(problem.positions, i, axis=0)
     uu = u.reshape(-1, 2)
-    du = uu[j] - uu[i]
+    du = np.take(uu, j, axis=0) - np.take(uu, i, axis=0)
     if problem.geometric_nonlinearity:
         d = d0 + du
         length = np.hypot(d[:, 0], d[:, 1])
