@@ -9,6 +9,7 @@ from .lattice import Lattice, build_lattice
 from .optimize import OptimizationResult, optimize
 from .potentials import get_potential, potential_names
 from .scene import Scene, equilibrium_problem, load_case
+from . import deto2d  # registers the DETO2D .dat reader in scene.SCENE_READERS
 
 __all__ = [
     "Lattice", "OptimizationResult", "Scene", "SceneError", "analyze", "build_lattice",

@@ -16,6 +16,9 @@ TOML schema (every key but the marked ones has a default)::
                     r_min = 1.1 mm, beta = 1, alpha = 0.5, filter = true, initial_chi (uniform, default f)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
+    [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
+                    each optimisation step as history columns x_12, Fy_40 (see deto_newton.thermo);
+                    dump_every (damped-dynamics steps between outputs), dump_all = false
     [solver]        name = "newton" | "fire" | "quickmin"
     [solver.newton] / [solver.fire] / [solver.quickmin]   options of that solver (fire and
                     quickmin default to paper Table 2: dt = 0.02, dmax = 0.02, etol = 1e-8,
@@ -65,6 +68,7 @@ from .errors import SceneError, SceneWarning, show_key, show_value
 from .lattice import Lattice, build_lattice
 from .potentials import POTENTIALS, Potential, get_potential
 from .sensitivity import bond_penalty
+from .thermo import QUANTITIES as THERMO_QUANTITIES
 
 GROUNDING_FACTOR = 1.0e-6  # `grounding = true`: spring stiffness = GROUNDING_FACTOR · k0 on every free DOF
 SELECTION_TOLERANCE = 1.0e-6  # region bounds are inclusive within this many diameters
@@ -118,6 +122,11 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "geometric_nonlinearity": _Key("bool", True),
         "grounding": _Key("grounding", False),
         "mass_mg": _Key("float", 1.0, **_positive(" (mg)")),
+    },
+    "output": {
+        "thermo": _Key("thermo", ()),  # particle ids checked against the lattice in _build
+        "dump_every": _Key("int", None, valid=lambda v: v >= 1, reason="must be an integer >= 1 (steps)"),
+        "dump_all": _Key("bool", False),
     },
 }
 _DAMPED_KEYS = {
@@ -285,6 +294,7 @@ class Scene:
             "material": asdict(self.material),
             "optimization": {**asdict(self.optimization), "initial_chi": initial},
             "physics": asdict(self.physics),
+            "output": {"thermo": [list(pair) for pair in self.thermo]},
             "solver": copy.deepcopy(self.solver),
             **{kind: [bc.to_dict() for bc in self.boundary if bc.kind == kind] for kind in TABLES},
             "counts": {"fixed_dofs": len(self.fixed_dofs), "prescribed_dofs": len(self.prescribed),
@@ -457,6 +467,15 @@ def _coerce(ctx: _Context, key: str, value, kind: str):
         if isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value) and value >= 0:
             return float(value)
         raise ctx.error(key, value, "must be true, false or a spring stiffness >= 0 (kN/mm)")
+    if kind == "thermo":
+        pairs = []
+        for pair in value if isinstance(value, (list, tuple)) else [None]:
+            if (not isinstance(pair, (list, tuple)) or len(pair) != 2 or pair[0] not in THERMO_QUANTITIES
+                    or isinstance(pair[1], (bool, np.bool_)) or not isinstance(pair[1], (int, np.integer))):
+                raise ctx.error(key, value, f"must be an array of [quantity, particle id] pairs, quantity one "
+                                            f"of {', '.join(THERMO_QUANTITIES)}")
+            pairs.append((str(pair[0]), int(pair[1])))
+        return tuple(dict.fromkeys(pairs))  # a repeated pair is one column
     raise AssertionError(kind)
 
 
@@ -879,6 +898,7 @@ def _build(raw: dict, *, default_name: str, source: str | None, overrides: Mappi
     mat = _read_section(ctx, raw, "material")
     opt = _read_section(ctx, raw, "optimization")
     phys = _read_section(ctx, raw, "physics")
+    output = _read_section(ctx, raw, "output")
     solver = _read_solver(ctx, raw)
     if not opt["chi_min"] < opt["f"] < 1:
         raise ctx.error("optimization.f", raw["optimization"]["f"],
@@ -918,6 +938,11 @@ def _build(raw: dict, *, default_name: str, source: str | None, overrides: Mappi
             f"scene {name!r}: the supports leave a rigid-body mode free ({free}); grounding springs of "
             f"{stiffness:g} kN/mm on every free DOF ([physics] grounding) remove it"), stacklevel=3)
 
+    outside = [list(pair) for pair in output["thermo"] if not 0 <= pair[1] < lattice.n_particles]
+    if outside:
+        raise ctx.error("output.thermo", raw["output"]["thermo"],
+                        f"has particle ids outside 0..{lattice.n_particles - 1}: {show_value(outside)}")
+
     if initial_chi is not None:
         n = lattice.n_particles
         if initial_chi.shape != (n,):
@@ -939,7 +964,7 @@ def _build(raw: dict, *, default_name: str, source: str | None, overrides: Mappi
                         mass_mg=phys["mass_mg"]),
         solver=solver, boundary=conditions,
         fixed_dofs=_read_only(fixed_dofs), prescribed=_read_only(prescribed), forces=_read_only(forces),
-        initial_chi=initial_chi if initial_chi is not None else uniform,
+        initial_chi=initial_chi if initial_chi is not None else uniform, thermo=output["thermo"],
         overrides=record, _raw=raw, _origins=origins,
     )
 
