@@ -43,11 +43,15 @@ def test_sensitivity_matches_finite_difference_of_equilibrium_energy(name):
     imposed = -0.01
     base = _energy(lattice, chi, potential, imposed)
     s = sensitivities(chi, lattice.bonds, potential.energy(base.elongations), P)
-    h = 1e-5
-    for i in rng.choice(lattice.n_particles, 6, replace=False):
+    # finite differences resolve s_i only where the energy change 2·h·χ_i·s_i stands well above
+    # the round-off of U (~1e-14 U): test particles carrying at least 1 % of the largest s
+    h = 1e-4
+    carrying = np.flatnonzero(s > 1e-2 * s.max())
+    assert len(carrying) >= 6
+    for i in rng.choice(carrying, 6, replace=False):
         e = np.zeros_like(chi)
         e[i] = h * chi[i]
         up = _energy(lattice, chi + e, potential, imposed).energy
         down = _energy(lattice, chi - e, potential, imposed).energy
         fd = (up - down) / (2 * e[i])
-        assert s[i] == pytest.approx(fd, rel=1e-5, abs=1e-9 * np.max(s))
+        assert s[i] == pytest.approx(fd, rel=1e-5)
