@@ -143,7 +143,11 @@ def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], Non
         line = (f"step {record['step']:4d}/{total}  U_tot {record['energy']:.6e} kN·mm  "
                 f"reaction {record['reaction']:.4g} kN  change {record['max_change']:.4f}  "
                 f"{record['seconds']:.2f} s")
-        stream.write(("\r" + line) if live else (line + "\n"))
+        if live:
+            filled = int(20 * record["step"] / max(total, 1))
+            stream.write(f"\r[{'#' * filled}{'.' * (20 - filled)}] {line}")
+        else:
+            stream.write(line + "\n")
         stream.flush()
 
     return report
