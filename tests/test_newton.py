@@ -1,0 +1,402 @@
+"""Sparse Newton equilibrium (solvers.newton) against closed forms, and its hard cases."""
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from deto_newton.lattice import build_lattice
+from deto_newton.potentials import get_potential, potential_names
+from solvers import assembly, newton
+from solvers.bonds import residual
+from solvers.problem import EquilibriumProblem
+
+K0, A = 100.0, 400.0  # kN/mm, 1/mm
+PLATEAU = K0 / A  # force scale of the bounded potentials, kN
+
+
+def inverse_force(name, f):
+    """δ with F(δ) = f for every potential (closed forms)."""
+    x = f * A / K0
+    return {"lin": f / K0, "weak": np.arctanh(x) / A, "weak_t": -np.log1p(-x) / A,
+            "weak_c": np.log1p(x) / A, "stiff": np.arcsinh(x) / A}[name]
+
+
+def chain(name, n_bonds, stretch_mm, geometric_nonlinearity=True, kappa=0.7):
+    """Particles on the x axis 0..n·D, particle 0 pinned, the last one pulled to x + stretch, all y fixed."""
+    x = np.arange(n_bonds + 1, dtype=float)
+    positions = np.column_stack([x, np.zeros_like(x)])
+    bonds = np.column_stack([np.arange(n_bonds), np.arange(1, n_bonds + 1)])
+    fixed = np.r_[0, 2 * np.arange(n_bonds + 1) + 1]
+    return EquilibriumProblem(
+        positions=positions, bonds=bonds, rest_lengths=np.ones(n_bonds), kappa=np.full(n_bonds, kappa),
+        potential=get_potential(name, K0, A), fixed_dofs=fixed, prescribed_dofs=[2 * n_bonds],
+        prescribed_mm=[stretch_mm], geometric_nonlinearity=geometric_nonlinearity)
+
+
+def three_support_top(nelx=90, nely=30, name="weak", chi=0.3, imposed_mm=-0.4, **kwargs):
+    """DESIGN.md case 1, built from the lattice: bottom row pinned at 0-9, 40-49, 80-89 mm (scaled
+    with nelx), top-row particles in 40-49 mm: x fixed, y imposed."""
+    lat = build_lattice(nelx, nely)
+    s = (nelx - 1) / 89.0
+    bottom, top = lat.in_rows(0), lat.in_rows(-1)
+    pinned = np.concatenate([lat.in_box((lo * s, hi * s), candidates=bottom)
+                             for lo, hi in ((0, 9), (40, 49), (80, 89))])
+    plate = lat.in_box((40 * s, 49 * s), candidates=top)
+    chi = np.broadcast_to(np.asarray(chi, float), (lat.n_particles,))
+    kappa = chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2
+    problem = EquilibriumProblem(
+        positions=lat.positions, bonds=lat.bonds, rest_lengths=lat.rest_lengths, kappa=kappa,
+        potential=get_potential(name, K0, A), fixed_dofs=np.concatenate([2 * pinned, 2 * pinned + 1, 2 * plate]),
+        prescribed_dofs=2 * plate + 1, prescribed_mm=np.full(len(plate), imposed_mm), **kwargs)
+    return problem, lat
+
+
+def assert_equilibrium(result, problem):
+    """Converged, finite, and the free-DOF residual (recomputed independently) within tolerance."""
+    assert result.converged, (result.reason, result.stats)
+    assert result.reason == "converged"
+    assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
+    r = residual(problem, result.displacements.ravel())[problem.free_dofs]
+    s = result.stats
+    assert np.max(np.abs(r)) <= s["tolerance"] * (1 + 1e-9)
+    assert np.isclose(s["tolerance"], 1e-10 * s["force_scale"] + newton.default_atol(problem))
+
+
+# --- closed forms --------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("geometric_nonlinearity", [True, False])
+@pytest.mark.parametrize("stretch", [0.01, -0.01, 0.002, -0.002])
+@pytest.mark.parametrize("name", potential_names())
+def test_chain_under_imposed_stretch(name, stretch, geometric_nonlinearity):
+    """n equal bonds in series share the imposed elongation: δ = Δ/n, E = n κ U(Δ/n), R = κ F(Δ/n)."""
+    n, kappa = 4, 0.7
+    problem = chain(name, n, stretch, geometric_nonlinearity, kappa)
+    result = newton.solve(problem)
+    assert_equilibrium(result, problem)
+    pot = problem.potential
+    assert np.allclose(result.elongations, stretch / n, rtol=1e-9, atol=1e-15)
+    assert np.isclose(result.energy, n * kappa * pot.energy(stretch / n), rtol=1e-9)
+    # reaction along the imposed motion: positive when resisting it
+    assert np.isclose(result.reaction, np.sign(stretch) * kappa * pot.force(stretch / n), rtol=1e-8)
+    assert np.allclose(result.displacements[:, 0], np.arange(n + 1) * stretch / n, rtol=1e-9, atol=1e-15)
+
+
+@given(name=st.sampled_from(potential_names()), fraction=st.floats(-0.9, 0.9), kappa=st.floats(0.05, 1.0),
+       geometric=st.booleans())
+@settings(max_examples=60, deadline=None)
+def test_single_bond_under_force_control(name, fraction, kappa, geometric):
+    """Particle 1 pulled by f along the bond: δ = F⁻¹(f/κ); for the bounded sides |f| < κ k0/a."""
+    f = fraction * kappa * PLATEAU
+    problem = EquilibriumProblem(
+        positions=[[0.0, 0.0], [1.0, 0.0]], bonds=[[0, 1]], rest_lengths=[1.0], kappa=[kappa],
+        potential=get_potential(name, K0, A), fixed_dofs=[0, 1, 3], applied_forces=[0, 0, f, 0],
+        geometric_nonlinearity=geometric)
+    result = newton.solve(problem)
+    assert_equilibrium(result, problem)
+    expected = inverse_force(name, f / kappa)
+    # tiny loads converge to the absolute floor (round-off of the forces), not to rtol
+    force_tol = max(2e-10 * abs(f), 2 * result.stats["tolerance"])
+    stiffness = kappa * problem.potential.stiffness(expected)
+    assert abs(result.bond_forces[0] - f) <= force_tol
+    assert abs(result.elongations[0] - expected) <= force_tol / stiffness + 1e-12 * abs(expected)
+
+
+@pytest.mark.parametrize("name", ["lin", "weak"])
+@pytest.mark.parametrize("geometric_nonlinearity", [True, False])
+def test_uniaxial_stress_gives_the_triangular_lattice_modulus(name, geometric_nonlinearity):
+    """Stretch a block in x by ε (u_x = ε x on the outermost particle of every row, y free): the
+    horizontal bonds carry the load, E·t = 2 k0/√3, ν = 1/3, and the energy is ½ E t ε² per
+    horizontal-bond cell of area (√3/2) D²."""
+    eps = 1e-5  # aδ = 0.004: linear range of weak as well
+    lat = build_lattice(20, 20)
+    ends = np.concatenate([lat.outermost("left"), lat.outermost("right")])
+    x = lat.positions[:, 0]
+    problem = EquilibriumProblem(
+        positions=lat.positions, bonds=lat.bonds, rest_lengths=lat.rest_lengths, kappa=np.ones(lat.n_bonds),
+        potential=get_potential(name, K0, A), fixed_dofs=[1], prescribed_dofs=2 * ends,
+        prescribed_mm=eps * x[ends], geometric_nonlinearity=geometric_nonlinearity)
+    result = newton.solve(problem)
+    assert_equilibrium(result, problem)
+    if name == "lin" and not geometric_nonlinearity:
+        assert result.stats["factorisations"] == 1
+    e_t = 2 * K0 / np.sqrt(3)
+    height = lat.nely * np.sqrt(3) / 2  # rows × row spacing (D = 1)
+    right = lat.outermost("right")
+    reaction = result.reactions.reshape(-1, 2)[right, 0].sum()
+    rtol = 1e-3 if name == "weak" or geometric_nonlinearity else 1e-9
+    assert np.isclose(reaction, e_t * eps * height, rtol=rtol)
+    # Poisson contraction: u_y = −ν ε y everywhere (the affine field is exact for this lattice)
+    uy = result.displacements[:, 1]
+    y = lat.positions[:, 1]
+    slope = np.polyfit(y, uy, 1)[0]
+    assert np.isclose(slope, -eps / 3, rtol=rtol)
+    n_horizontal = int(np.sum(np.abs(lat.unit_vectors[:, 1]) < 1e-9))
+    assert np.isclose(result.energy, 0.5 * e_t * eps**2 * n_horizontal * np.sqrt(3) / 2, rtol=2 * rtol)
+
+
+def boundary(lat):
+    return np.unique(np.concatenate([lat.outermost("left"), lat.outermost("right"), lat.in_rows(0),
+                                     lat.in_rows(-1)]))
+
+
+def affine_problem(lat, gradient, name="lin", geometric_nonlinearity=True):
+    """u = (F − I) x imposed on every boundary particle, interior free."""
+    ids = boundary(lat)
+    u = lat.positions[ids] @ (np.asarray(gradient) - np.eye(2)).T
+    dofs = np.column_stack([2 * ids, 2 * ids + 1]).ravel()
+    return EquilibriumProblem(
+        positions=lat.positions, bonds=lat.bonds, rest_lengths=lat.rest_lengths, kappa=np.ones(lat.n_bonds),
+        potential=get_potential(name, K0, A), prescribed_dofs=dofs, prescribed_mm=u.ravel(),
+        geometric_nonlinearity=geometric_nonlinearity)
+
+
+@pytest.mark.parametrize("name", ["lin", "weak", "stiff"])
+def test_homogeneous_strain_interior_is_affine(name):
+    """Uniaxial strain u = ε x on all boundary particles: every interior particle follows it, every bond
+    stretches by δ = D n·ε·n (ε along x: δ = ε cos²θ)."""
+    eps = 2e-4
+    lat = build_lattice(12, 11)
+    problem = affine_problem(lat, [[1 + eps, 0], [0, 1]], name)
+    result = newton.solve(problem)
+    assert_equilibrium(result, problem)
+    assert np.allclose(result.displacements[:, 0], eps * lat.positions[:, 0], rtol=0, atol=1e-6 * eps)
+    n = lat.unit_vectors
+    assert np.allclose(result.elongations, eps * n[:, 0] ** 2, rtol=0, atol=1e-3 * eps)
+
+
+@pytest.mark.parametrize("name", ["lin", "weak"])
+def test_large_rigid_rotation_costs_no_energy_only_with_geometric_nonlinearity(name):
+    theta = np.radians(60)
+    rotation = [[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]]
+    lat = build_lattice(8, 7)
+    on = affine_problem(lat, rotation, name, geometric_nonlinearity=True)
+    result = newton.solve(on)
+    assert_equilibrium(result, on)
+    assert result.energy <= 1e-20 * K0
+    assert np.allclose(result.elongations, 0.0, atol=1e-10)
+    expected = lat.positions @ (np.asarray(rotation) - np.eye(2)).T
+    assert np.allclose(result.displacements, expected, atol=1e-9)
+    # small-displacement theory sees (R − I) as the strain −½ I: every bond shortened by D/2
+    off = affine_problem(lat, rotation, name, geometric_nonlinearity=False)
+    result_off = newton.solve(off)
+    assert_equilibrium(result_off, off)
+    assert np.allclose(result_off.elongations, -0.5, atol=1e-8)
+    pot = off.potential
+    assert np.isclose(result_off.energy, lat.n_bonds * pot.energy(-0.5), rtol=1e-8)
+
+
+def test_compressed_pair_buckles_to_zero_energy_and_names_the_soft_dof():
+    """Three particles in a row, the ends pushed together by 2c, the middle one free: the straight state
+    is an equilibrium but a saddle (transverse stiffness 2F/L < 0). Newton reports which DOF lost its
+    stiffness; with escape_saddles it leaves along the negative curvature to the buckled minimum."""
+    c = 0.05
+    problem = EquilibriumProblem(
+        positions=[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], bonds=[[0, 1], [1, 2]], rest_lengths=[1.0, 1.0],
+        kappa=[1.0, 1.0], potential=get_potential("lin", K0, A), fixed_dofs=[0, 1, 5], prescribed_dofs=[4],
+        prescribed_mm=[-2 * c])
+    straight = newton.solve(problem)
+    assert_equilibrium(straight, problem)
+    assert np.allclose(straight.elongations, -c) and straight.displacements[1, 1] == 0
+    assert straight.stats["final_tangent"] != "true"
+    assert straight.stats["last_failed_dof"]["particle"] == 1
+    assert straight.stats["last_failed_dof"]["direction"] == "y"
+    buckled = newton.solve(problem, escape_saddles=3)
+    assert_equilibrium(buckled, problem)
+    assert buckled.energy <= 1e-18 and buckled.stats["saddle_escapes"] >= 1
+    assert np.isclose(abs(buckled.displacements[1, 1]), np.sqrt(1 - (1 - c) ** 2), rtol=1e-8)
+    assert buckled.stats["final_tangent"] == "true"
+
+
+# --- effects only where needed -------------------------------------------------------------------
+
+def test_linear_problem_is_one_factorisation_and_one_solve():
+    problem, _ = three_support_top(30, 10, "lin", geometric_nonlinearity=False)
+    result = newton.solve(problem, linear_solver="cholmod")
+    assert_equilibrium(result, problem)
+    s = result.stats
+    assert (s["factorisations"], s["solves"], s["iterations"], s["increments"]) == (1, 1, 0, 1)
+    assert s["criterion"] == "linear-solve"
+
+
+def dense_linear_solution(problem):
+    from solvers.assembly import block_coefficients, tangent_product
+    from solvers.bonds import bond_state
+
+    n = problem.n_dofs
+    coefficients = block_coefficients(problem, bond_state(problem, np.zeros(n)))
+    k = np.column_stack([tangent_product(problem, coefficients, e) for e in np.eye(n)])
+    free, pres = problem.free_dofs, problem.prescribed_dofs
+    u = np.zeros(n)
+    u[pres] = problem.prescribed_mm
+    u[free] = np.linalg.solve(k[np.ix_(free, free)], problem.applied_forces[free] - k[np.ix_(free, pres)] @ u[pres])
+    return u
+
+
+def test_linear_problem_matches_a_dense_solve():
+    problem, _ = three_support_top(12, 6, "lin", chi=0.6, geometric_nonlinearity=False)
+    result = newton.solve(problem)
+    assert np.allclose(result.displacements.ravel(), dense_linear_solution(problem), rtol=0, atol=1e-12)
+
+
+def test_singular_linear_problem_names_the_floating_particle():
+    problem = EquilibriumProblem(
+        positions=[[0.0, 0.0], [1.0, 0.0], [5.0, 0.0]], bonds=[[0, 1]], rest_lengths=[1.0], kappa=[1.0],
+        potential=get_potential("lin"), fixed_dofs=[0, 1, 3], applied_forces=[0, 0, 0.1, 0, 0.2, 0],
+        geometric_nonlinearity=False)
+    result = newton.solve(problem)
+    assert not result.converged and result.reason == "singular-tangent"
+    assert result.stats["last_failed_dof"]["particle"] == 2
+    assert np.all(np.isfinite(result.displacements))
+
+
+def test_load_path_only_when_asked_and_at_the_requested_points():
+    problem, _ = three_support_top(20, 8, "weak")
+    plain = newton.solve(problem)
+    assert plain.path is None
+    traced = newton.solve(problem, trace_path=True, path_points=[0.0, 0.25, 0.5, 1.0])
+    path = traced.path
+    assert np.allclose(path.load_factor, [0.0, 0.25, 0.5, 1.0])
+    assert np.allclose(path.displacement_mm, 0.4 * path.load_factor)
+    assert path.reaction_kN[0] == 0 and np.all(np.diff(path.reaction_kN) > 0)
+    assert np.isclose(path.energy[-1], traced.energy, rtol=1e-9)
+    assert np.isclose(path.reaction_kN[-1], traced.reaction, rtol=1e-8)
+    # the point at λ = 0.5 is the equilibrium of the half load
+    half = newton.solve(three_support_top(20, 8, "weak", imposed_mm=-0.2)[0])
+    assert np.isclose(path.energy[2], half.energy, rtol=1e-7)
+    # without path_points: every converged increment, increments of at most 0.1
+    every = newton.solve(problem, trace_path=True, initial_increment=0.25, grow=1.0)
+    assert np.allclose(every.path.load_factor, np.linspace(0.1, 1.0, 10))
+    assert np.isclose(every.energy, traced.energy, rtol=1e-8)
+
+
+def test_linear_load_path_scales_without_extra_solves():
+    problem, _ = three_support_top(20, 8, "lin", geometric_nonlinearity=False)
+    result = newton.solve(problem, trace_path=True, path_points=[0.5, 1.0])
+    assert result.stats["factorisations"] == 1
+    assert np.allclose(result.path.energy, [0.25 * result.energy, result.energy])
+    assert np.allclose(result.path.reaction_kN, [0.5 * result.reaction, result.reaction])
+
+
+# --- backends, warm starts, monitors, reasons ---------------------------------------------------
+
+def test_cholmod_and_superlu_agree():
+    problem, _ = three_support_top(30, 10, "weak")
+    a = newton.solve(problem, linear_solver="cholmod")
+    b = newton.solve(problem, linear_solver="superlu")
+    assert_equilibrium(a, problem)
+    assert_equilibrium(b, problem)
+    assert b.stats["linear_solver"] == "superlu"
+    assert np.allclose(a.displacements, b.displacements, rtol=0, atol=1e-9)
+    assert np.isclose(a.energy, b.energy, rtol=1e-9)
+
+
+def test_default_case_converges_to_1e_10_and_reuses_the_pattern():
+    assembly.clear_cache()
+    problem, lat = three_support_top()
+    result = newton.solve(problem)
+    assert_equilibrium(result, problem)
+    s = result.stats
+    assert s["analyses"] == 1 and s["iterations"] <= 15
+    assert result.reaction > 0 and result.energy > 0
+    # weak bonds on their plateau under compression: some bonds are far past δ = 1/a
+    assert np.min(result.elongations) < -5 / A
+    # next design: same pattern, no new symbolic analysis; a warm start needs few factorisations
+    chi = 0.3 + 0.01 * np.sin(lat.positions[:, 0] / 7.0)
+    kappa = chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2
+    other = problem.with_kappa(kappa)
+    warm = newton.solve(other, warm_start=result.displacements)
+    cold = newton.solve(other)
+    assert_equilibrium(warm, other)
+    assert warm.stats["analyses"] == 0 and warm.stats["warm_start"] == "used"
+    assert warm.stats["factorisations"] < cold.stats["factorisations"]
+    assert np.isclose(warm.energy, cold.energy, rtol=1e-8)
+    # re-solving the same design from its own solution: nothing to do
+    again = newton.solve(problem, warm_start=result.displacements)
+    assert again.stats["factorisations"] <= 1 and again.converged
+
+
+def test_monitor_callback_and_log(capsys):
+    problem, _ = three_support_top(20, 8, "weak")
+    records = []
+    result = newton.solve(problem, callback=records.append, log=True)
+    lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("newton inc")]
+    assert len(records) == len(lines) == result.stats["iterations"] > 0
+    assert records[-1].relative_residual <= 1e-10
+    for field in ("lambda", "rres", "step", "ls", "asm", "fac", "sol"):
+        assert field in lines[0]
+    stopped = newton.solve(problem, callback=lambda record: record.iteration >= 2)
+    assert not stopped.converged and stopped.reason == "callback"
+
+
+def test_reasons_when_giving_up_are_explicit_and_never_nan():
+    problem, _ = three_support_top(20, 8, "weak_c", imposed_mm=-2.0)
+    out = newton.solve(problem, max_iterations=3)
+    assert not out.converged and out.reason == "max-iterations"
+    assert out.stats["load_factor"] < 1 and np.all(np.isfinite(out.displacements))
+    strict = newton.solve(problem, adaptive_increments=False, max_increment_iterations=2, stall_iterations=0)
+    assert not strict.converged and strict.reason == "max-increment-iterations"
+    with pytest.raises(TypeError, match="unknown options"):
+        newton.solve(problem, tolerance=1e-3)
+    assert set(newton.DEFAULTS) >= {"rtol", "atol", "max_iterations", "linear_solver", "initial_increment",
+                                    "min_increment", "max_step_mm", "trace_path", "path_points",
+                                    "warm_start", "callback", "log"}
+
+
+# --- hard cases: converge, or stop with a reason; never NaN ---------------------------------------
+
+@pytest.mark.parametrize("name", ["weak_c", "weak_t"])
+def test_two_millimetre_imposed_displacement(name):
+    problem, _ = three_support_top(30, 10, name, imposed_mm=-2.0)
+    result = newton.solve(problem)
+    assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
+    assert result.reason in ("converged", "min-increment", "max-iterations")
+    assert_equilibrium(result, problem)
+    assert result.reaction > 0
+
+
+def test_void_everywhere_but_a_thin_solid_column():
+    """χ = χ_min = 1e-3 (κ = 1e-12) everywhere except a column 4 particles wide from the plate to the
+    centre support: the column carries the load (void particles have next to no stiffness)."""
+    problem, lat = three_support_top(30, 10, "weak")
+    x = lat.positions[:, 0]
+    centre = 0.5 * (x.min() + x.max())
+    chi = np.where(np.abs(x - centre) <= 2.0, 1.0, 1e-3)
+    solid = problem.with_kappa(chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2)
+    result = newton.solve(solid)
+    assert_equilibrium(result, solid)
+    assert result.reaction > 0
+    void = np.all(chi[lat.bonds] < 1, axis=1)
+    assert np.sum(result.bond_energies[void]) < 1e-6 * result.energy
+
+
+def island_problem(column_half_width, grounding):
+    """χ_min everywhere but a solid column under the plate and a solid disc floating in the void,
+    joined to the rest only by χ_min bonds (κ = 1e-6 to the void, 1e-12 inside it)."""
+    problem, lat = three_support_top(40, 14, "weak", grounding_stiffness=grounding)
+    x = lat.positions[:, 0]
+    chi = np.where(np.linalg.norm(lat.positions - np.array([10.0, 5.0]), axis=1) <= 3.0, 1.0, 1e-3)
+    chi[np.abs(x - 0.5 * x.max()) <= column_half_width] = 1.0
+    return problem.with_kappa(chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2), chi
+
+
+@pytest.mark.parametrize("grounding", [0.0, 1e-6 * K0])
+def test_solid_island_floating_in_void(grounding):
+    island, chi = island_problem(2.5, grounding)
+    result = newton.solve(island)
+    assert_equilibrium(result, island)
+    assert result.reaction > 0
+
+
+def test_slender_column_that_buckles_stops_with_a_reason_or_converges():
+    """Two particles wide, on the weak plateau in compression, braced only by κ = 1e-12 bonds: the
+    column buckles and folds. Converge, or give up with a reason code; never NaN."""
+    island, _ = island_problem(1.0, 0.0)
+    result = newton.solve(island, max_iterations=150)
+    assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
+    assert result.reason in ("converged", "min-increment", "max-iterations")
+    if result.converged:
+        assert_equilibrium(result, island)
+    else:
+        assert result.stats["load_factor"] < 1
+        r = residual(island, result.displacements.ravel())[island.free_dofs]
+        assert np.all(np.isfinite(r))
