@@ -21,6 +21,9 @@ from .sensitivity import sensitivities
 from .thermo import thermo_columns
 
 
+PATH_POINTS = 21  # points of the final design's force–displacement curve (Newton)
+
+
 @dataclass
 class OptimizationResult:
     """Final design, per-step history, the final design's equilibrium and why the loop stopped."""
@@ -116,9 +119,10 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     reporter(None)
     final = None
     if reason != "equilibrium-failed":
-        warm = state.displacements if (warm_start and solver == "newton") else None
-        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=solver, warm_start=warm,
-                                trace_path=True, **solver_options)
+        # traced cold from the undeformed state: the final design's force–displacement curve
+        curve = {"path_points": np.linspace(0.0, 1.0, PATH_POINTS)} if solver == "newton" else {}
+        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=solver, trace_path=True,
+                                **curve, **solver_options)
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,

@@ -68,7 +68,9 @@ Reason codes: "converged", "max-iterations" (``max_iterations`` in total), "min-
 does not factor), and with ``adaptive_increments=False`` the failure of the increment
 itself ("max-increment-iterations", "stalled", "line-search-failed", "singular-tangent",
 "non-finite"). A solve that gives up returns its last converged state (never NaN), with
-``stats["load_factor"]`` < 1.
+``stats["load_factor"]`` < 1. With the default ``fallback="fire"`` such a stop is followed
+by FIRE from that state and a Newton polish: "converged-after-fallback", or the Newton
+reason followed by "(fallback failed)".
 """
 from __future__ import annotations
 
@@ -424,8 +426,67 @@ def default_atol(problem: EquilibriumProblem) -> float:
     return value if np.isfinite(value) else 0.0
 
 
-def solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | None = None, **options):
-    """Static equilibrium of ``problem`` by sparse (projected) Newton–Raphson.
+FALLBACKS = ("fire", None)
+FALLBACK_FTOL = 1e-4  # FIRE runs until max|r_f| ≤ this × Newton's force scale, then Newton polishes
+_NOT_FOR_POLISH = {"warm_start", "trace_path", "path_points", "max_iterations", "max_increment_iterations",
+                   "initial_increment", "min_increment", "max_increment", "adaptive_increments"}
+
+
+def solve(problem: EquilibriumProblem, *, fallback: str | None = "fire", fallback_options: dict | None = None,
+          assembler: TangentAssembler | None = None, **options):
+    """Static equilibrium of ``problem`` by sparse (projected) Newton–Raphson, see :func:`newton_solve`.
+
+    When Newton stops without converging (minimum increment, iteration cap, a failed line
+    search...), ``fallback="fire"`` (the default) continues with FIRE from the last converged
+    state and the remaining load (``fallback_options`` go to ``solvers.fire.solve``), then
+    hands back to Newton, warm-started, for the final polish. The result then says
+    ``reason="converged-after-fallback"`` and ``stats["fallback"]`` holds the FIRE run's
+    reason, steps and seconds and Newton's first reason. ``fallback=None`` turns it off.
+    """
+    if fallback not in FALLBACKS:
+        raise ValueError(f"fallback = {fallback!r} is unknown; allowed: 'fire' or None")
+    first = newton_solve(problem, assembler=assembler, **options)
+    # a linear problem either solves in one factorisation or is singular (a mechanism):
+    # dynamics cannot help there; a callback that stopped Newton meant it
+    if first.converged or fallback is None or first.reason == "callback" or problem.is_linear:
+        return first
+    from . import fire  # only needed on this rare path
+
+    t0 = time.perf_counter()
+    scale = max(first.stats.get("force_scale", 0.0), default_atol(problem))
+    fire_options = {"ftol": FALLBACK_FTOL * scale, "etol": None, **(fallback_options or {})}
+    dynamics = fire.solve(problem, initial_displacements=first.displacements.ravel(),
+                          initial_load_factor=float(first.stats.get("load_factor", 0.0)), **fire_options)
+    # the polish keeps the caller's tolerances and backend, not the budgets that just ran out
+    polish_options = {k: v for k, v in options.items() if k not in _NOT_FOR_POLISH}
+    polished = newton_solve(problem, assembler=assembler, warm_start=dynamics.displacements, **polish_options)
+    record = {"newton_reason": first.reason, "newton_iterations": first.stats.get("iterations", 0),
+              "newton_load_factor": first.stats.get("load_factor", 0.0), "fire_reason": dynamics.reason,
+              "fire_steps": dynamics.stats.get("steps", 0), "fire_seconds": dynamics.stats.get("seconds", 0.0),
+              "polish_reason": polished.reason, "seconds": time.perf_counter() - t0}
+    if not polished.converged:
+        first.reason = f"{first.reason} (fallback failed)"
+        first.stats = {**first.stats, "fallback": record}
+        return first
+    polished.reason = "converged-after-fallback"
+    polished.stats = {**polished.stats, "fallback": record}
+    if first.path is not None:  # Newton's traced part of the curve, then the final equilibrium
+        polished.path = _extend_path(first.path, problem, polished)
+    return polished
+
+
+def _extend_path(path: LoadPath, problem: EquilibriumProblem, final) -> LoadPath:
+    targets, f = problem.prescribed_mm, problem.applied_forces
+    if len(targets) and np.any(targets != 0):
+        displacement = float(np.max(np.abs(targets)))
+    else:  # force control, as _PathRecorder: displacement along the load
+        displacement = _dot(f, final.displacements.ravel()) / float(np.sum(np.abs(f)))
+    return LoadPath(load_factor=np.r_[path.load_factor, 1.0], displacement_mm=np.r_[path.displacement_mm, displacement],
+                    reaction_kN=np.r_[path.reaction_kN, final.reaction], energy=np.r_[path.energy, final.energy])
+
+
+def newton_solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | None = None, **options):
+    """Static equilibrium of ``problem`` by sparse (projected) Newton–Raphson, without fallback.
 
     Options, with their defaults and meaning in :data:`DEFAULTS`: rtol, atol, etol,
     max_iterations, max_increment_iterations, stall_iterations, linear_solver ("cholmod" |

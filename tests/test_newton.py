@@ -330,10 +330,11 @@ def test_monitor_callback_and_log(capsys):
 
 def test_reasons_when_giving_up_are_explicit_and_never_nan():
     problem, _ = three_support_top(20, 8, "weak_c", imposed_mm=-2.0)
-    out = newton.solve(problem, max_iterations=3)
+    out = newton.solve(problem, max_iterations=3, fallback=None)
     assert not out.converged and out.reason == "max-iterations"
     assert out.stats["load_factor"] < 1 and np.all(np.isfinite(out.displacements))
-    strict = newton.solve(problem, adaptive_increments=False, max_increment_iterations=2, stall_iterations=0)
+    strict = newton.solve(problem, adaptive_increments=False, max_increment_iterations=2, stall_iterations=0,
+                          fallback=None)
     assert not strict.converged and strict.reason == "max-increment-iterations"
     with pytest.raises(TypeError, match="unknown options"):
         newton.solve(problem, tolerance=1e-3)
@@ -391,7 +392,7 @@ def test_slender_column_that_buckles_stops_with_a_reason_or_converges():
     """Two particles wide, on the weak plateau in compression, braced only by κ = 1e-12 bonds: the
     column buckles and folds. Converge, or give up with a reason code; never NaN."""
     island, _ = island_problem(1.0, 0.0)
-    result = newton.solve(island, max_iterations=150)
+    result = newton.solve(island, max_iterations=150, fallback=None)  # Newton's own stop (tests/test_fallback.py)
     assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
     assert result.reason in ("converged", "min-increment", "max-iterations")
     if result.converged:
