@@ -50,6 +50,8 @@ def _cmd_cases(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    if args.max_steps is not None and args.max_steps < 1:
+        raise CommandError(f"--max-steps {args.max_steps}: must be a positive number of steps")
     scene = _load(args)
     material = scene.material.potential
     out = Path(args.out) if args.out else Path("runs") / f"{Path(args.case).stem}-{material}-{args.solver}"

@@ -117,14 +117,17 @@ def test_cli_bad_input_is_one_line(capsys):
     assert "f = 1.5" in err and "\n" not in err
     assert main(["run", "cantilever", "--set", "nonsense"]) == 2
     assert "key=value" in capsys.readouterr().err
+    assert main(["run", "cantilever", "--max-steps", "0"]) == 2
+    assert "--max-steps 0" in capsys.readouterr().err
 
 
 def test_cli_cases_lists_every_case(capsys):
     assert main(["cases"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert [line.split()[0] for line in lines] == sorted(
+    assert sorted(line.split()[0] for line in lines) == sorted(
         ["three_support_top", "three_support_settlement", "doubly_fixed_beam", "cantilever", "beam_force"]
-    ) or len(lines) == 5
+    )
+    assert all("particles" in line for line in lines)
 
 
 def test_cli_analyze_with_design_and_other_material(tmp_path, capsys):
