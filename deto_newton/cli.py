@@ -6,6 +6,8 @@ import sys
 from pathlib import Path
 
 
+import numpy as np
+
 import cases
 
 from .analysis import SOLVERS, analyze
@@ -15,7 +17,7 @@ from .optimize import optimize
 from .output import read_design_npz
 from .plots import plot_force_displacement
 from .potentials import potential_names
-from .run_output import force_displacement, write_run
+from .run_output import PATH_POINTS, force_displacement, write_run, write_step_dump
 from .scene import load_case
 
 
@@ -58,8 +60,15 @@ def _cmd_run(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     print(f"deto: {scene.name}, {scene.lattice.n_particles} particles, material {material}, "
           f"solver {args.solver}, output {out}", flush=True)
+    if args.dump_every is not None and args.dump_every < 1:
+        raise CommandError(f"--dump-every {args.dump_every}: must be a positive number of steps")
+
+    def dump_step(report):
+        if args.dump_every and report["step"] % args.dump_every == 0:
+            write_step_dump(out, scene, report["step"], report.chi, report.equilibrium)
+
     opt = optimize(scene, solver=args.solver, checkpoint=out / "checkpoint.npz", resume=args.resume,
-                   progress=not args.quiet, max_steps=args.max_steps)
+                   progress=not args.quiet, max_steps=args.max_steps, callback=dump_step)
     if opt.equilibrium is None:
         raise CommandError(f"the first equilibrium failed; nothing to write ({opt.reason})")
     files = write_run(out, scene, opt, args.solver, {"max_steps": args.max_steps})
@@ -78,7 +87,8 @@ def _cmd_analyze(args) -> int:
         if "chi" not in data:
             raise CommandError(f"--design {args.design}: the file has no 'chi' array")
         chi = data["chi"]
-    result = analyze(scene, chi=chi, solver=args.solver, trace_path=True)
+    curve = {"path_points": np.linspace(0.0, 1.0, PATH_POINTS)} if args.solver == "newton" else {}
+    result = analyze(scene, chi=chi, solver=args.solver, trace_path=True, **curve)
     disp, reaction = force_displacement(result)
     print(f"deto: {scene.name}, material {scene.material.potential}, solver {args.solver}: "
           f"{result.reason}, U_tot = {result.energy:.6e} kN·mm, reaction = {result.reaction:.6g} kN")
@@ -108,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", help="output folder (default runs/CASE-MATERIAL-SOLVER)")
     run.add_argument("--max-steps", type=int, help="cap on optimisation steps")
     run.add_argument("--resume", action="store_true", help="continue from the output folder's checkpoint")
+    run.add_argument("--dump-every", type=int, metavar="N",
+                     help="also write dump.STEP.txt every N optimisation steps (OVITO reads dump.*.txt)")
     run.add_argument("--quiet", action="store_true", help="no per-step progress")
     run.set_defaults(func=_cmd_run)
 

@@ -21,7 +21,14 @@ from .sensitivity import sensitivities
 from .thermo import thermo_columns
 
 
-PATH_POINTS = 21  # points of the final design's force–displacement curve (Newton)
+class StepReport(dict):
+    """What ``callback`` receives after each step: the history record (a dict), plus the
+    design that was analysed (``chi``) and its equilibrium (``equilibrium``)."""
+
+    def __init__(self, record: dict, chi: np.ndarray, equilibrium: EquilibriumResult):
+        super().__init__(record)
+        self.chi = chi
+        self.equilibrium = equilibrium
 
 
 @dataclass
@@ -71,7 +78,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     Each step solves the equilibrium of the current design with ``solver`` (Newton is
     warm-started from the previous step unless ``warm_start=False``; damped dynamics
     restart from the undeformed state as in the paper), computes sensitivities, filters
-    them and updates χ. ``callback(record)`` is called after every step. With
+    them and updates χ. ``callback(report)`` is called after every step with a
+    :class:`StepReport` (the history record, the analysed design and its equilibrium). With
     ``checkpoint`` the state is saved atomically after every step; ``resume=True``
     continues from it and ends with exactly the history of an uninterrupted run
     (the timing columns aside).
@@ -95,7 +103,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     result = None
     while not converged and state.step < steps_cap:
         t0 = time.perf_counter()
-        problem = equilibrium_problem(scene, state.chi)
+        analysed_chi = state.chi
+        problem = equilibrium_problem(scene, analysed_chi)
         warm = state.displacements if (warm_start and solver == "newton") else None
         result = analyze_problem(problem, scene, solver=solver, warm_start=warm, **solver_options)
         if not result.converged:
@@ -113,16 +122,17 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
             save_checkpoint(checkpoint, state, fingerprint)
         reporter(record)
         if callback is not None:
-            callback(record)
+            callback(StepReport(record, analysed_chi, result))
         if change < opt.tol:
             converged, reason = True, "converged"
     reporter(None)
     final = None
     if reason != "equilibrium-failed":
-        # traced cold from the undeformed state: the final design's force–displacement curve
-        curve = {"path_points": np.linspace(0.0, 1.0, PATH_POINTS)} if solver == "newton" else {}
-        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=solver, trace_path=True,
-                                **curve, **solver_options)
+        # the final design's equilibrium, reached as every step's was (damped dynamics ramp from
+        # rest and record their path on the way; Newton's curve is traced separately, see run_output)
+        warm = state.displacements if (warm_start and solver == "newton") else None
+        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=solver, warm_start=warm,
+                                trace_path=solver != "newton", **solver_options)
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,

@@ -5,11 +5,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .analysis import analyze
 from .optimize import OptimizationResult
-from .output import package_versions, write_design_npz, write_dump, write_history_csv, write_json
+from .output import package_versions, step_dump_path, write_design_npz, write_dump, write_history_csv, write_json
 from .plots import plot_design, plot_force_displacement, plot_history
 from .scene import Scene
 from .stresses import particle_volume, virial_stress, von_mises
+
+
+PATH_POINTS = 21  # load factors 0, 0.05, ..., 1 of a traced force–displacement curve
 
 
 def design_stresses(scene: Scene, result) -> tuple[np.ndarray, np.ndarray]:
@@ -20,11 +24,32 @@ def design_stresses(scene: Scene, result) -> tuple[np.ndarray, np.ndarray]:
     return stress, von_mises(stress)
 
 
+def write_step_dump(out_dir: Path, scene: Scene, step: int, chi: np.ndarray, result) -> Path:
+    """dump.{step}.txt of one optimisation step (design χ and its equilibrium)."""
+    stress, svm = design_stresses(scene, result)
+    return write_dump(step_dump_path(out_dir, step), step=step, positions_mm=result.positions,
+                      radius_mm=0.5 * scene.lattice.diameter_mm, chi=chi, stress=stress, von_mises=svm)
+
+
 def force_displacement(result) -> tuple[np.ndarray, np.ndarray]:
     """The equilibrium path of a result, starting at the origin."""
     if result.path is None:
         return np.array([0.0]), np.array([0.0])
-    return np.r_[0.0, result.path.displacement_mm], np.r_[0.0, result.path.reaction_kN]
+    start = 0 if result.path.load_factor[0] > 0 else 1
+    return np.r_[0.0, result.path.displacement_mm[start:]], np.r_[0.0, result.path.reaction_kN[start:]]
+
+
+def traced_curve(scene: Scene, chi: np.ndarray, equilibrium):
+    """The equilibrium carrying the force–displacement curve of design χ.
+
+    Damped dynamics record their ramp already; for Newton the design is loaded again from
+    rest through PATH_POINTS load factors. Where equilibria are not unique (weak bonds on
+    their plateau in compression), that path may end on another branch than the warm-started
+    optimisation: summary.json reports both energies.
+    """
+    if equilibrium.path is not None and len(equilibrium.path.load_factor) > 1:
+        return equilibrium
+    return analyze(scene, chi, solver="newton", trace_path=True, path_points=np.linspace(0.0, 1.0, PATH_POINTS))
 
 
 def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str, options: dict) -> dict:
@@ -34,7 +59,8 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
     lat = scene.lattice
     eq = opt.equilibrium
     stress, svm = design_stresses(scene, eq)
-    disp_mm, reaction_kN = force_displacement(eq)
+    curve = traced_curve(scene, opt.chi, eq)
+    disp_mm, reaction_kN = force_displacement(curve)
     radius = 0.5 * lat.diameter_mm
     files = {name: out_dir / fname for name, fname in (
         ("history", "history.csv"), ("design", "design.npz"), ("dump", "dump.final.txt"),
@@ -64,6 +90,8 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
             "volume_fraction": float(np.mean(opt.chi)),
             "max_von_mises_kN_per_mm2": float(np.max(svm)),
             "equilibrium_reason": eq.reason,
+            "curve_end_energy_kN_mm": curve.energy,
+            "curve_end_reaction_kN": curve.reaction,
         },
         "timings": {
             "total_seconds": opt.seconds,

@@ -84,8 +84,9 @@ def test_resume_refuses_a_checkpoint_of_another_scene(tmp_path):
 def test_cli_run_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
     code = main(["run", "cantilever", "--set", "lattice.nelx=20", "--set", "lattice.nely=7",
-                 "--max-steps", "4", "--out", str(out), "--quiet"])
+                 "--max-steps", "4", "--out", str(out), "--quiet", "--dump-every", "2"])
     assert code == 0
+    assert sorted(p.name for p in out.glob("dump.*.txt")) == ["dump.2.txt", "dump.4.txt", "dump.final.txt"]
     printed = capsys.readouterr().out
     assert str(out) in printed and "design.png" in printed
     for name in ("summary.json", "history.csv", "design.npz", "dump.final.txt", "design.png",
