@@ -29,14 +29,17 @@ def main():
     solver_s = np.array([r["solver_seconds"] for r in opt.history])
     step_s = np.array([r["seconds"] for r in opt.history])
     iters = np.array([r["iterations"] for r in opt.history])
-    facts = np.array([r["factorizations"] for r in opt.history])
+    facts = np.array([r["factorisations"] for r in opt.history])
     print(f"{scene.name}, {args.material}, {scene.lattice.n_particles} particles, "
           f"warm start {'off' if args.no_warm_start else 'on'}")
     print(f"  stopped: {opt.reason} after {steps} steps; final U_tot = {opt.equilibrium.energy:.6e} kN·mm")
-    print(f"  total {total:.2f} s (loop + final traced analysis), {total / max(steps, 1):.3f} s per step")
+    print(f"  total {total:.2f} s (loop + final analysis), {total / max(steps, 1):.3f} s per step")
     print(f"  per step: median {np.median(step_s) * 1e3:.1f} ms, of which equilibrium "
           f"{np.median(solver_s) * 1e3:.1f} ms; Newton iterations median {np.median(iters):.0f}, "
           f"factorisations median {np.median(facts):.0f}")
+    slowest = int(np.argmax(step_s))
+    print(f"  slowest step {slowest + 1}: {step_s[slowest]:.2f} s ({iters[slowest]} iterations, "
+          f"{facts[slowest]} factorisations); first step {step_s[0]:.2f} s (cold, includes the pattern analysis)")
 
 
 if __name__ == "__main__":

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,7 +64,7 @@ def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: Eq
         "max_change": change,
         "solver_reason": result.reason,
         "iterations": int(stats.get("iterations", stats.get("steps", 0))),
-        "factorizations": int(stats.get("factorizations", stats.get("factorisations", 0))),
+        "factorisations": int(stats.get("factorisations", 0)),
         "solver_seconds": float(stats.get("seconds_total", stats.get("seconds", 0.0))),
         "seconds": seconds,
         **thermo_columns(scene.thermo, result.positions, internal),
@@ -136,14 +137,12 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,
-        seconds=time.perf_counter() - started, stats={"steps": state.step, "displacements": state.displacements},
+        seconds=time.perf_counter() - started, stats={"steps": state.step},
     )
 
 
 def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], None]:
     """One line per step: a self-overwriting line on a terminal, plain lines otherwise."""
-    import sys
-
     stream = sys.stderr
     live = enabled and stream.isatty()
 
