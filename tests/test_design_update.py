@@ -109,3 +109,23 @@ def test_virial_stress_of_uniform_strain():
 
 def test_particle_volume_default_case():
     assert particle_volume(90, 30, 1.0) == pytest.approx(90 * 30 * np.sqrt(3) / 2 / 2685)
+
+
+def test_solid_weak_bonds_on_their_plateau_give_the_papers_stress_order():
+    """The paper caps the stress of solid weak regions at (k0/a)·6/(πD²) = 0.477 kN/mm²; the
+    virial stress of a solid block with every bond on its compressive plateau is of that order:
+    |σxx| = |σyy| = (k0/a)·3/(2V) ≈ 0.433 kN/mm² for V = √3/2 D³."""
+    from deto_newton.potentials import get_potential
+
+    lat = build_lattice(30, 30)
+    weak = get_potential("weak", k0=100.0, a=400.0)
+    deformed = lat.positions * np.array([1 - 0.05, 1 - 0.05])  # δ = −0.05 mm ≫ 1/a on every bond
+    d = deformed[lat.bonds[:, 1]] - deformed[lat.bonds[:, 0]]
+    tension = weak.force(np.linalg.norm(d, axis=1) - lat.rest_lengths)
+    assert np.allclose(tension, -0.25, rtol=1e-12)
+    sigma = virial_stress(deformed, lat.bonds, tension, volume_mm3=np.sqrt(3) / 2)
+    interior = lat.coordination() == 6
+    expect = -0.25 * 3 / (2 * np.sqrt(3) / 2) * 0.95  # deformed lengths are 0.95 D
+    assert np.allclose(sigma[interior, :2], expect, rtol=1e-9)
+    paper_cap = 0.25 * 6 / np.pi
+    assert 0.5 * paper_cap < abs(expect) < 1.5 * paper_cap
