@@ -51,14 +51,12 @@ from __future__ import annotations
 
 import copy
 import importlib
-import math
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from os import PathLike
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -66,86 +64,23 @@ from solvers.problem import EquilibriumProblem
 
 from .errors import SceneError, SceneWarning, show_key, show_value
 from .lattice import Lattice, build_lattice
-from .potentials import POTENTIALS, Potential, get_potential
+from .potentials import Potential, get_potential
+from .regions import REGION_KEYS, SELECTION_TOLERANCE, _select  # SELECTION_TOLERANCE: re-exported
+from .schema import _DAMPED_KEYS, SCHEMA, _coerce, _Context, _read_section, _table
 from .sensitivity import bond_penalty
-from .thermo import QUANTITIES as THERMO_QUANTITIES
 
 GROUNDING_FACTOR = 1.0e-6  # `grounding = true`: spring stiffness = GROUNDING_FACTOR · k0 on every free DOF
-SELECTION_TOLERANCE = 1.0e-6  # region bounds are inclusive within this many diameters
 SOLVER_NAMES = ("newton", "fire", "quickmin")
 _SOLVER_ALIASES = {"quick-min": "quickmin", "quick_min": "quickmin"}
 DAMPED_DEFAULTS = {"dt": 0.02, "dmax": 0.02, "etol": 1e-8, "rate": 1e-4, "average": 10}  # paper Table 2
 DOF_NAMES = ("x", "y")
 
-_REQUIRED = object()
-
-
-# --- schema of the plain sections ---------------------------------------------------------
-
-@dataclass(frozen=True)
-class _Key:
-    kind: str  # "int", "float", "bool", "str", "grounding"
-    default: Any = _REQUIRED
-    valid: Callable[[Any], bool] = lambda value: True
-    reason: str = ""  # what is wrong when `valid` fails, e.g. "must be > 0"
-
-
-def _positive(reason_unit: str = "") -> dict:
-    return {"valid": lambda v: v > 0, "reason": f"must be > 0{reason_unit}"}
-
-
-SCHEMA: dict[str, dict[str, _Key]] = {
-    "lattice": {
-        "nelx": _Key("int", valid=lambda v: v >= 2, reason="must be an integer >= 2 (particles on even rows)"),
-        "nely": _Key("int", valid=lambda v: v >= 1, reason="must be an integer >= 1 (rows)"),
-        "diameter_mm": _Key("float", 1.0, **_positive(" (mm)")),
-    },
-    "material": {
-        "potential": _Key("str", valid=lambda v: v in POTENTIALS, reason=f"is unknown; allowed: {', '.join(POTENTIALS)}"),
-        "k0": _Key("float", 100.0, **_positive(" (kN/mm)")),
-        "a": _Key("float", 400.0, **_positive(" (1/mm)")),
-    },
-    "optimization": {
-        "f": _Key("float"),  # checked against chi_min below
-        "p": _Key("float", 2.0, **_positive()),
-        "chi_min": _Key("float", 1e-3, valid=lambda v: 0 < v < 1, reason="is outside (0, 1)"),
-        "move": _Key("float", 0.1, valid=lambda v: 0 < v <= 1, reason="is outside (0, 1]"),
-        "tol": _Key("float", 0.004, **_positive()),
-        "max_steps": _Key("int", 200, valid=lambda v: v >= 1, reason="must be an integer >= 1"),
-        "r_min": _Key("float", 1.1, **_positive(" (mm)")),
-        "beta": _Key("float", 1.0, valid=lambda v: v >= 0, reason="must be >= 0"),
-        "alpha": _Key("float", 0.5, **_positive()),
-        "filter": _Key("bool", True),
-        "initial_chi": _Key("float", None),  # checked against chi_min below
-    },
-    "physics": {
-        "geometric_nonlinearity": _Key("bool", True),
-        "grounding": _Key("grounding", False),
-        "mass_mg": _Key("float", 1.0, **_positive(" (mg)")),
-    },
-    "output": {
-        "thermo": _Key("thermo", ()),  # particle ids checked against the lattice in _build
-        "dump_every": _Key("int", None, valid=lambda v: v >= 1, reason="must be an integer >= 1 (steps)"),
-        "dump_all": _Key("bool", False),
-    },
-}
-_DAMPED_KEYS = {
-    "dt": _Key("float", **_positive(" (µs)")),
-    "dmax": _Key("float", **_positive(" (mm)")),
-    "mass": _Key("float", **_positive(" (mg)")),
-    "etol": _Key("float", **_positive()),
-    "rate": _Key("float", **_positive(" (mm/µs)")),
-    "average": _Key("int", valid=lambda v: v >= 1, reason="must be an integer >= 1"),
-}
 TABLES = {  # array-of-tables name -> its keys
     "support": ("label", "region", "dofs"),
     "imposed": ("label", "region", "dofs", "value"),
     "force": ("label", "region", "dofs", "value"),
 }
 _TOP_LEVEL = ("name", "description", *SCHEMA, "solver", *TABLES)
-REGION_KEYS = ("rows", "x", "y", "x_mm", "y_mm", "near", "outermost", "corner", "closest", "ids")
-_ROW_WORDS = ("bottom", "top", "middle", "even", "odd", "all")
-_CORNERS = ("bottom-left", "bottom-right", "top-left", "top-right")
 _DOFS = {"x": (0,), "y": (1,), "xy": (0, 1), "both": (0, 1)}
 
 SHORTCUTS = {  # load_case / with_overrides keyword -> dotted TOML key
@@ -426,87 +361,6 @@ def rigid_body_modes(positions: np.ndarray, constrained_dofs: np.ndarray) -> lis
 
 # --- building a scene from its raw dict ------------------------------------------------------
 
-class _Context:
-    """Where the values came from, so an error can name the override that set a key."""
-
-    def __init__(self, origins: Mapping[str, str]):
-        self.origins = origins
-
-    def error(self, key: str, value, reason: str) -> SceneError:
-        via = f" (set by override {self.origins[key]})" if key in self.origins else ""
-        return SceneError(key, value, reason, message=f"{show_key(key)} = {show_value(value)}{via} {reason}")
-
-    def unknown(self, key: str, value, allowed) -> SceneError:
-        via = f" (set by override {self.origins[key]})" if key in self.origins else ""
-        return SceneError(key, value, "is an unknown key", message=(
-            f"{show_key(key)}{via}: unknown key; allowed: {', '.join(allowed)}"))
-
-
-def _coerce(ctx: _Context, key: str, value, kind: str):
-    if kind == "int":
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
-            raise ctx.error(key, value, "is not an integer")
-        return int(value)
-    if kind == "float":
-        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, float, np.integer, np.floating)):
-            raise ctx.error(key, value, "is not a number")
-        if not math.isfinite(float(value)):
-            raise ctx.error(key, value, "is not a finite number")
-        return float(value)
-    if kind == "bool":
-        if not isinstance(value, (bool, np.bool_)):
-            raise ctx.error(key, value, "is not true or false")
-        return bool(value)
-    if kind == "str":
-        if not isinstance(value, str):
-            raise ctx.error(key, value, "is not a string")
-        return value
-    if kind == "grounding":
-        if isinstance(value, (bool, np.bool_)):
-            return bool(value)
-        if isinstance(value, (int, float, np.integer, np.floating)) and math.isfinite(value) and value >= 0:
-            return float(value)
-        raise ctx.error(key, value, "must be true, false or a spring stiffness >= 0 (kN/mm)")
-    if kind == "thermo":
-        pairs = []
-        for pair in value if isinstance(value, (list, tuple)) else [None]:
-            if (not isinstance(pair, (list, tuple)) or len(pair) != 2 or pair[0] not in THERMO_QUANTITIES
-                    or isinstance(pair[1], (bool, np.bool_)) or not isinstance(pair[1], (int, np.integer))):
-                raise ctx.error(key, value, f"must be an array of [quantity, particle id] pairs, quantity one "
-                                            f"of {', '.join(THERMO_QUANTITIES)}")
-            pairs.append((str(pair[0]), int(pair[1])))
-        return tuple(dict.fromkeys(pairs))  # a repeated pair is one column
-    raise AssertionError(kind)
-
-
-def _table(ctx: _Context, raw: Mapping, section: str) -> Mapping:
-    table = raw.get(section, {})
-    if not isinstance(table, Mapping):
-        raise ctx.error(section, table, f"must be a table [{section}]")
-    return table
-
-
-def _read_section(ctx: _Context, raw: Mapping, section: str) -> dict:
-    schema = SCHEMA[section]
-    table = _table(ctx, raw, section)
-    for key in table:
-        if key not in schema:
-            raise ctx.unknown(f"{section}.{key}", table[key], schema)
-    out = {}
-    for key, spec in schema.items():
-        path = f"{section}.{key}"
-        if key not in table:
-            if spec.default is _REQUIRED:
-                raise SceneError(path, None, "is missing", message=f"{show_key(path)} is missing (required)")
-            out[key] = spec.default
-            continue
-        value = table[key]
-        out[key] = _coerce(ctx, path, value, spec.kind)
-        if not spec.valid(out[key]):
-            raise ctx.error(path, value, spec.reason)
-    return out
-
-
 def _solver_option_names(name: str):
     """The options solver ``name`` accepts, when its module says (``OPTIONS``)."""
     try:
@@ -555,125 +409,6 @@ def _read_solver(ctx: _Context, raw: Mapping) -> dict:
                 raise ctx.error(path, value, "must be a number, string, boolean or an array of these")
         out[solver] = options
     return out
-
-
-# --- regions -----------------------------------------------------------------------------------
-
-def _pair(ctx: _Context, key: str, value) -> tuple[float, float]:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise ctx.error(key, value, "must be a pair [lo, hi]")
-    lo, hi = (_coerce(ctx, key, v, "float") for v in value)
-    if lo > hi:
-        raise ctx.error(key, value, "must have lo <= hi")
-    return lo, hi
-
-
-def _point(ctx: _Context, key: str, value) -> np.ndarray:
-    if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise ctx.error(key, value, "must be a point [x, y]")
-    return np.array([_coerce(ctx, key, v, "float") for v in value])
-
-
-def _row_selection(ctx: _Context, key: str, value, lattice: Lattice) -> np.ndarray:
-    nely, rows = lattice.nely, lattice.rows
-    if isinstance(value, str):
-        words = {"bottom": rows == 0, "top": rows == nely - 1, "middle": rows == (nely - 1) // 2,
-                 "even": rows % 2 == 0, "odd": rows % 2 == 1, "all": np.ones(len(rows), bool)}
-        if value not in words:
-            raise ctx.error(key, value, f"is unknown; allowed: {', '.join(_ROW_WORDS)}, a row or [first, last]")
-        return np.flatnonzero(words[value])
-    bounds = list(value) if isinstance(value, (list, tuple)) else [value]
-    if len(bounds) not in (1, 2):
-        raise ctx.error(key, value, "must be a row word, a row number or [first, last]")
-    numbers = []
-    for b in bounds:
-        b = _coerce(ctx, key, b, "int")
-        if not -nely <= b < nely:
-            raise ctx.error(key, value, f"is outside the rows 0..{nely - 1} (or -{nely}..-1 from the top)")
-        numbers.append(b % nely)
-    if numbers[0] > numbers[-1]:
-        raise ctx.error(key, value, "must have first <= last")
-    return lattice.in_rows(numbers[0], numbers[-1])
-
-
-def _region_key(ctx: _Context, key: str, name: str, value, lattice: Lattice, span: np.ndarray) -> np.ndarray:
-    """The particles that one region key selects (sorted ids)."""
-    tol = SELECTION_TOLERANCE * lattice.diameter_mm
-    n = lattice.n_particles
-    if name == "rows":
-        return _row_selection(ctx, key, value, lattice)
-    if name in ("x", "y", "x_mm", "y_mm"):
-        lo, hi = _pair(ctx, key, value)
-        axis = 0 if name[0] == "x" else 1
-        scale = 1.0 if name.endswith("_mm") else span[axis]
-        rng = (lo * scale - tol, hi * scale + tol)
-        return lattice.in_box(x_range=rng if axis == 0 else None, y_range=rng if axis == 1 else None)
-    if name == "near":
-        if not isinstance(value, Mapping):
-            raise ctx.error(key, value, "must be a table { point = [fx, fy], radius_mm = r }")
-        for sub in value:
-            if sub not in ("point", "point_mm", "radius_mm"):
-                raise ctx.unknown(f"{key}.{sub}", value[sub], ("point", "point_mm", "radius_mm"))
-        if ("point" in value) == ("point_mm" in value):
-            raise ctx.error(key, value, "needs exactly one of point (span fractions) or point_mm")
-        if "radius_mm" not in value:
-            raise ctx.error(key, value, "needs radius_mm")
-        radius = _coerce(ctx, f"{key}.radius_mm", value["radius_mm"], "float")
-        if radius < 0:
-            raise ctx.error(f"{key}.radius_mm", value["radius_mm"], "must be >= 0")
-        point = (_point(ctx, f"{key}.point", value["point"]) * span if "point" in value
-                 else _point(ctx, f"{key}.point_mm", value["point_mm"]))
-        return lattice.near(point, radius + tol)
-    if name == "outermost":
-        if value == "both":
-            return np.union1d(lattice.outermost("left"), lattice.outermost("right"))
-        if value not in ("left", "right"):
-            raise ctx.error(key, value, "is unknown; allowed: left, right, both")
-        return lattice.outermost(value)
-    if name == "corner":
-        if value not in _CORNERS:
-            raise ctx.error(key, value, f"is unknown; allowed: {', '.join(_CORNERS)}")
-        vertical, side = value.split("-")
-        ends = lattice.outermost(side)
-        return ends[[0 if vertical == "bottom" else -1]]
-    if name == "ids":
-        if not isinstance(value, (list, tuple)) or not value:
-            raise ctx.error(key, value, "must be a non-empty array of particle ids")
-        ids = np.array([_coerce(ctx, key, v, "int") for v in value], dtype=np.int64)
-        if np.any((ids < 0) | (ids >= n)):
-            raise ctx.error(key, value, f"has ids outside 0..{n - 1}")
-        return np.unique(ids)
-    raise AssertionError(name)
-
-
-def _select(ctx: _Context, path: str, region, lattice: Lattice) -> np.ndarray:
-    """Sorted ids of the particles a region selects; SceneError when it selects none."""
-    if not isinstance(region, Mapping) or not region:
-        raise ctx.error(f"{path}.region", region, f"must be a non-empty inline table with keys from: "
-                                                  f"{', '.join(REGION_KEYS)}")
-    span = lattice.positions.max(axis=0)  # rightmost particle centre, top row (bottom-left is the origin)
-    ids = np.arange(lattice.n_particles)
-    for name, value in region.items():
-        if name not in REGION_KEYS:
-            raise ctx.unknown(f"{path}.region.{name}", value, REGION_KEYS)
-        if name == "closest":
-            continue
-        chosen = np.intersect1d(ids, _region_key(ctx, f"{path}.region.{name}", name, value, lattice, span),
-                                assume_unique=True)
-        if len(chosen) == 0:
-            key = f"{path}.region.{name}"
-            before = "" if len(ids) == lattice.n_particles else " left by the keys before it"
-            via = f" (set by override {ctx.origins[key]})" if key in ctx.origins else ""
-            raise SceneError(key, value, "selects no particle", message=(
-                f"{show_key(path)} region = {show_value(region)} selects no particle: "
-                f"{name} = {show_value(value)}{via} matches none of the {len(ids)} particles{before} "
-                f"(lattice nelx = {lattice.nelx}, nely = {lattice.nely})"))
-        ids = chosen
-    if "closest" in region:
-        point = _point(ctx, f"{path}.region.closest", region["closest"]) * span
-        d = np.hypot(*(lattice.positions[ids] - point).T)
-        ids = ids[[int(np.flatnonzero(d <= d.min() + SELECTION_TOLERANCE * lattice.diameter_mm)[0])]]
-    return ids
 
 
 # --- boundary conditions ---------------------------------------------------------------------
