@@ -1,7 +1,7 @@
 """Region selection: a TOML ``region = {...}`` table turned into the ids of the particles it selects.
 
 The region keys (rows, x, y, x_mm, y_mm, near, outermost, corner, closest, ids) are described
-in :mod:`deto_newton.scene`; :func:`_select` intersects them in the order written.
+in :mod:`deto_newton.scene`; :func:`select_region` intersects them in the order written.
 """
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 
 from .errors import SceneError, show_key, show_value
 from .lattice import Lattice
-from .schema import _coerce, _Context
+from .schema import coerce, ParseContext
 
 SELECTION_TOLERANCE = 1.0e-6  # region bounds are inclusive within this many diameters
 REGION_KEYS = ("rows", "x", "y", "x_mm", "y_mm", "near", "outermost", "corner", "closest", "ids")
@@ -19,22 +19,22 @@ _ROW_WORDS = ("bottom", "top", "middle", "even", "odd", "all")
 _CORNERS = ("bottom-left", "bottom-right", "top-left", "top-right")
 
 
-def _pair(ctx: _Context, key: str, value) -> tuple[float, float]:
+def _pair(ctx: ParseContext, key: str, value) -> tuple[float, float]:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ctx.error(key, value, "must be a pair [lo, hi]")
-    lo, hi = (_coerce(ctx, key, v, "float") for v in value)
+    lo, hi = (coerce(ctx, key, v, "float") for v in value)
     if lo > hi:
         raise ctx.error(key, value, "must have lo <= hi")
     return lo, hi
 
 
-def _point(ctx: _Context, key: str, value) -> np.ndarray:
+def _point(ctx: ParseContext, key: str, value) -> np.ndarray:
     if not isinstance(value, (list, tuple)) or len(value) != 2:
         raise ctx.error(key, value, "must be a point [x, y]")
-    return np.array([_coerce(ctx, key, v, "float") for v in value])
+    return np.array([coerce(ctx, key, v, "float") for v in value])
 
 
-def _row_selection(ctx: _Context, key: str, value, lattice: Lattice) -> np.ndarray:
+def _row_selection(ctx: ParseContext, key: str, value, lattice: Lattice) -> np.ndarray:
     nely, rows = lattice.nely, lattice.rows
     if isinstance(value, str):
         words = {"bottom": rows == 0, "top": rows == nely - 1, "middle": rows == (nely - 1) // 2,
@@ -47,7 +47,7 @@ def _row_selection(ctx: _Context, key: str, value, lattice: Lattice) -> np.ndarr
         raise ctx.error(key, value, "must be a row word, a row number or [first, last]")
     numbers = []
     for b in bounds:
-        b = _coerce(ctx, key, b, "int")
+        b = coerce(ctx, key, b, "int")
         if not -nely <= b < nely:
             raise ctx.error(key, value, f"is outside the rows 0..{nely - 1} (or -{nely}..-1 from the top)")
         numbers.append(b % nely)
@@ -56,7 +56,7 @@ def _row_selection(ctx: _Context, key: str, value, lattice: Lattice) -> np.ndarr
     return lattice.in_rows(numbers[0], numbers[-1])
 
 
-def _region_key(ctx: _Context, key: str, name: str, value, lattice: Lattice, span: np.ndarray) -> np.ndarray:
+def _region_key(ctx: ParseContext, key: str, name: str, value, lattice: Lattice, span: np.ndarray) -> np.ndarray:
     """The particles that one region key selects (sorted ids)."""
     tol = SELECTION_TOLERANCE * lattice.diameter_mm
     n = lattice.n_particles
@@ -78,7 +78,7 @@ def _region_key(ctx: _Context, key: str, name: str, value, lattice: Lattice, spa
             raise ctx.error(key, value, "needs exactly one of point (span fractions) or point_mm")
         if "radius_mm" not in value:
             raise ctx.error(key, value, "needs radius_mm")
-        radius = _coerce(ctx, f"{key}.radius_mm", value["radius_mm"], "float")
+        radius = coerce(ctx, f"{key}.radius_mm", value["radius_mm"], "float")
         if radius < 0:
             raise ctx.error(f"{key}.radius_mm", value["radius_mm"], "must be >= 0")
         point = (_point(ctx, f"{key}.point", value["point"]) * span if "point" in value
@@ -99,14 +99,14 @@ def _region_key(ctx: _Context, key: str, name: str, value, lattice: Lattice, spa
     if name == "ids":
         if not isinstance(value, (list, tuple)) or not value:
             raise ctx.error(key, value, "must be a non-empty array of particle ids")
-        ids = np.array([_coerce(ctx, key, v, "int") for v in value], dtype=np.int64)
+        ids = np.array([coerce(ctx, key, v, "int") for v in value], dtype=np.int64)
         if np.any((ids < 0) | (ids >= n)):
             raise ctx.error(key, value, f"has ids outside 0..{n - 1}")
         return np.unique(ids)
     raise AssertionError(name)
 
 
-def _select(ctx: _Context, path: str, region, lattice: Lattice) -> np.ndarray:
+def select_region(ctx: ParseContext, path: str, region, lattice: Lattice) -> np.ndarray:
     """Sorted ids of the particles a region selects; SceneError when it selects none."""
     if not isinstance(region, Mapping) or not region:
         raise ctx.error(f"{path}.region", region, f"must be a non-empty inline table with keys from: "

@@ -65,8 +65,8 @@ from solvers.problem import EquilibriumProblem
 from .errors import SceneError, SceneWarning, show_key, show_value
 from .lattice import Lattice, build_lattice
 from .potentials import Potential, get_potential
-from .regions import REGION_KEYS, SELECTION_TOLERANCE, _select  # SELECTION_TOLERANCE: re-exported
-from .schema import _DAMPED_KEYS, SCHEMA, _coerce, _Context, _read_section, _table
+from .regions import REGION_KEYS, SELECTION_TOLERANCE, select_region  # SELECTION_TOLERANCE: re-exported
+from .schema import DAMPED_KEYS, SCHEMA, coerce, ParseContext, read_section, section_table
 from .sensitivity import bond_penalty
 
 GROUNDING_FACTOR = 1.0e-6  # `grounding = true`: spring stiffness = GROUNDING_FACTOR · k0 on every free DOF
@@ -377,13 +377,13 @@ def _is_plain(value) -> bool:
         isinstance(v, (bool, int, float, str, np.integer, np.floating)) for v in value)
 
 
-def _read_solver(ctx: _Context, raw: Mapping) -> dict:
-    table = _table(ctx, raw, "solver")
+def _read_solver(ctx: ParseContext, raw: Mapping) -> dict:
+    table = section_table(ctx, raw, "solver")
     allowed = ("name", *SOLVER_NAMES)
     for key in table:
         if key not in allowed:
             raise ctx.unknown(f"solver.{key}", table[key], allowed)
-    name = _coerce(ctx, "solver.name", table.get("name", "newton"), "str")
+    name = coerce(ctx, "solver.name", table.get("name", "newton"), "str")
     name = _SOLVER_ALIASES.get(name, name)
     if name not in SOLVER_NAMES:
         raise ctx.error("solver.name", table["name"], f"is unknown; allowed: {', '.join(SOLVER_NAMES)}")
@@ -398,9 +398,9 @@ def _read_solver(ctx: _Context, raw: Mapping) -> dict:
             path = f"solver.{solver}.{key}"
             if accepted is not None and key not in accepted:
                 raise ctx.unknown(path, value, accepted)
-            if solver != "newton" and key in _DAMPED_KEYS:
-                spec = _DAMPED_KEYS[key]
-                options[key] = _coerce(ctx, path, value, spec.kind)
+            if solver != "newton" and key in DAMPED_KEYS:
+                spec = DAMPED_KEYS[key]
+                options[key] = coerce(ctx, path, value, spec.kind)
                 if not spec.valid(options[key]):
                     raise ctx.error(path, value, spec.reason)
             elif _is_plain(value):
@@ -413,7 +413,7 @@ def _read_solver(ctx: _Context, raw: Mapping) -> dict:
 
 # --- boundary conditions ---------------------------------------------------------------------
 
-def _read_tables(ctx: _Context, raw: Mapping) -> list[dict]:
+def _read_tables(ctx: ParseContext, raw: Mapping) -> list[dict]:
     """Parsed [[support]], [[imposed]] and [[force]] tables (regions not yet resolved)."""
     parsed = []
     for kind, keys in TABLES.items():
@@ -428,7 +428,7 @@ def _read_tables(ctx: _Context, raw: Mapping) -> list[dict]:
             if "region" not in table:
                 raise SceneError(f"{path}.region", None, "is missing",
                                  message=f"{show_key(path)} region is missing (required)")
-            label = _coerce(ctx, f"{path}.label", table.get("label", f"{kind} {number}"), "str")
+            label = coerce(ctx, f"{path}.label", table.get("label", f"{kind} {number}"), "str")
             if "dofs" not in table and kind != "support":
                 raise SceneError(f"{path}.dofs", None, "is missing",
                                  message=f"{show_key(path)} dofs is missing (required: x, y or xy)")
@@ -446,9 +446,9 @@ def _read_tables(ctx: _Context, raw: Mapping) -> list[dict]:
                 if len(dofs) == 2:
                     if not isinstance(raw_value, (list, tuple)) or len(raw_value) != 2:
                         raise ctx.error(f"{path}.value", raw_value, 'must be a pair [x, y] when dofs = "xy"')
-                    value = tuple(_coerce(ctx, f"{path}.value", v, "float") for v in raw_value)
+                    value = tuple(coerce(ctx, f"{path}.value", v, "float") for v in raw_value)
                 else:
-                    value = (_coerce(ctx, f"{path}.value", raw_value, "float"),)
+                    value = (coerce(ctx, f"{path}.value", raw_value, "float"),)
             parsed.append({"kind": kind, "number": number, "path": path, "label": label,
                            "region": table["region"], "dofs": dofs, "value": value})
     return parsed
@@ -616,7 +616,7 @@ def _build(raw: dict, *, default_name: str, source: str | None, overrides: Mappi
     record, origins, initial_chi = ({}, {}, None) if previous is None else (
         dict(previous[0]), dict(previous[1]), previous[2] if isinstance(previous[2], np.ndarray) else None)
     initial_chi = _apply_overrides(raw, overrides, origins, initial_chi, record)
-    ctx = _Context(origins)
+    ctx = ParseContext(origins)
 
     for key, value in raw.items():
         if key not in _TOP_LEVEL:
@@ -627,13 +627,13 @@ def _build(raw: dict, *, default_name: str, source: str | None, overrides: Mappi
             else:
                 what = f"unknown key {key}"
             raise SceneError(key, value, "is unknown", message=f"{what}; allowed: {', '.join(_TOP_LEVEL)}")
-    name = _coerce(ctx, "name", raw.get("name", default_name), "str")
-    description = _coerce(ctx, "description", raw.get("description", ""), "str")
-    lat = _read_section(ctx, raw, "lattice")
-    mat = _read_section(ctx, raw, "material")
-    opt = _read_section(ctx, raw, "optimization")
-    phys = _read_section(ctx, raw, "physics")
-    output = _read_section(ctx, raw, "output")
+    name = coerce(ctx, "name", raw.get("name", default_name), "str")
+    description = coerce(ctx, "description", raw.get("description", ""), "str")
+    lat = read_section(ctx, raw, "lattice")
+    mat = read_section(ctx, raw, "material")
+    opt = read_section(ctx, raw, "optimization")
+    phys = read_section(ctx, raw, "physics")
+    output = read_section(ctx, raw, "output")
     solver = _read_solver(ctx, raw)
     if not opt["chi_min"] < opt["f"] < 1:
         raise ctx.error("optimization.f", raw["optimization"]["f"],
@@ -655,7 +655,7 @@ def _build(raw: dict, *, default_name: str, source: str | None, overrides: Mappi
     conditions = tuple(
         BoundaryCondition(kind=t["kind"], number=t["number"], label=t["label"], region=copy.deepcopy(t["region"]),
                           dofs=t["dofs"], value=t["value"],
-                          particles=_read_only(_select(ctx, t["path"], t["region"], lattice)))
+                          particles=_read_only(select_region(ctx, t["path"], t["region"], lattice)))
         for t in tables)
     fixed_dofs, prescribed, forces = _assemble(list(conditions))
 

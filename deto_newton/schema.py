@@ -1,8 +1,8 @@
 """The TOML schema of a scene's plain sections, and the checks that read raw values against it.
 
 :data:`SCHEMA` gives every key of [lattice], [material], [optimization], [physics] and
-[output] its kind, default and validity test; :func:`_coerce` turns a raw TOML value into
-that kind and :class:`_Context` words the error, naming the override that set the key.
+[output] its kind, default and validity test; :func:`coerce` turns a raw TOML value into
+that kind and :class:`ParseContext` words the error, naming the override that set the key.
 The scene format itself is described in :mod:`deto_newton.scene`.
 """
 from __future__ import annotations
@@ -70,7 +70,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "dump_all": _Key("bool", False),
     },
 }
-_DAMPED_KEYS = {
+DAMPED_KEYS = {
     "dt": _Key("float", **_positive(" (µs)")),
     "dmax": _Key("float", **_positive(" (mm)")),
     "mass": _Key("float", **_positive(" (mg)")),
@@ -82,7 +82,7 @@ _DAMPED_KEYS = {
 
 # --- reading raw values -------------------------------------------------------------------
 
-class _Context:
+class ParseContext:
     """Where the values came from, so an error can name the override that set a key."""
 
     def __init__(self, origins: Mapping[str, str]):
@@ -98,7 +98,7 @@ class _Context:
             f"{show_key(key)}{via}: unknown key; allowed: {', '.join(allowed)}"))
 
 
-def _coerce(ctx: _Context, key: str, value, kind: str):
+def coerce(ctx: ParseContext, key: str, value, kind: str):
     if kind == "int":
         if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
             raise ctx.error(key, value, "is not an integer")
@@ -135,16 +135,16 @@ def _coerce(ctx: _Context, key: str, value, kind: str):
     raise AssertionError(kind)
 
 
-def _table(ctx: _Context, raw: Mapping, section: str) -> Mapping:
+def section_table(ctx: ParseContext, raw: Mapping, section: str) -> Mapping:
     table = raw.get(section, {})
     if not isinstance(table, Mapping):
         raise ctx.error(section, table, f"must be a table [{section}]")
     return table
 
 
-def _read_section(ctx: _Context, raw: Mapping, section: str) -> dict:
+def read_section(ctx: ParseContext, raw: Mapping, section: str) -> dict:
     schema = SCHEMA[section]
-    table = _table(ctx, raw, section)
+    table = section_table(ctx, raw, section)
     for key in table:
         if key not in schema:
             raise ctx.unknown(f"{section}.{key}", table[key], schema)
@@ -157,7 +157,7 @@ def _read_section(ctx: _Context, raw: Mapping, section: str) -> dict:
             out[key] = spec.default
             continue
         value = table[key]
-        out[key] = _coerce(ctx, path, value, spec.kind)
+        out[key] = coerce(ctx, path, value, spec.kind)
         if not spec.valid(out[key]):
             raise ctx.error(path, value, spec.reason)
     return out
