@@ -463,6 +463,10 @@ def _assemble(conditions: list[BoundaryCondition]):
     def flat_of(bc):
         return (2 * bc.particles[:, None] + np.asarray(bc.dofs)[None, :]).ravel()
 
+    def dof_values(bc):
+        """(flat DOF, value) of every particle and DOF an [[imposed]] or [[force]] table sets."""
+        return zip(map(int, flat_of(bc)), np.tile(np.asarray(bc.value), len(bc.particles)))
+
     held_by: dict[int, str] = {}
     for bc in conditions:
         if bc.kind == "support":
@@ -472,9 +476,7 @@ def _assemble(conditions: list[BoundaryCondition]):
     for bc in conditions:
         if bc.kind != "imposed":
             continue
-        values = np.tile(np.asarray(bc.value), len(bc.particles))
-        for dof, value in zip(flat_of(bc), values):
-            dof = int(dof)
+        for dof, value in dof_values(bc):
             if dof in held_by:
                 raise SceneError(bc.key, value, "prescribes a fixed DOF", message=(
                     f"{show_key(bc.key)} prescribes {_dof_text(dof)}, which {show_key(held_by[dof])} fixes: "
@@ -488,9 +490,7 @@ def _assemble(conditions: list[BoundaryCondition]):
     for bc in conditions:
         if bc.kind != "force":
             continue
-        values = np.tile(np.asarray(bc.value), len(bc.particles))
-        for dof, value in zip(flat_of(bc), values):
-            dof = int(dof)
+        for dof, value in dof_values(bc):
             holder = held_by.get(dof) or (prescribed[dof][1] if dof in prescribed else None)
             if holder is not None:
                 raise SceneError(bc.key, value, "acts on a held DOF", message=(
