@@ -57,7 +57,8 @@ Algorithm (DESIGN.md, "Sparse Newton"):
   to gain, ½ r·K⁻¹r·(1 − α)², is ≤ ``etol`` × the energy scale (Σ|κU| + |f·u|).
 * **Warm start** (``warm_start=u_prev``: (2N,) or (N, 2) displacements of a neighbouring
   design at full load): Newton starts at λ = 1 from u_prev with the prescribed DOFs at their
-  targets; if that increment fails, the solve restarts cold.
+  targets; if that fails or takes more than ``warm_iterations`` iterations (a design change
+  that makes part of the structure snap), the solve restarts cold.
 
 Performance note: vector dot products avoid numpy's BLAS (``_dot``). numpy's bundled OpenBLAS
 and the system OpenBLAS that CHOLMOD links each keep a thread pool; on 2 cores their spinning
@@ -91,6 +92,7 @@ DEFAULTS = dict(
     atol=None,  # absolute residual floor, kN (None: 1e-14 × max κ × k(0) × max rest length)
     etol=1e-8,  # energy the last step left to gain, relative to the energy scale
     max_iterations=500,  # Newton iterations in total, over all increments
+    warm_iterations=60,  # a warm start that has not converged in this many iterations restarts cold
     max_increment_iterations=150,  # Newton iterations per increment before it is cut (void-heavy
                                    # weak designs need ~100: void on the plateau flows before it settles)
     stall_iterations=0,  # > 0: cut an increment whose residual has not dropped 10 % in this many ...
@@ -429,6 +431,7 @@ def default_atol(problem: EquilibriumProblem) -> float:
 FALLBACKS = ("fire", None)
 FALLBACK_FTOL = 1e-4  # FIRE runs until max|r_f| ≤ this × Newton's force scale, then Newton polishes
 _NOT_FOR_POLISH = {"warm_start", "trace_path", "path_points", "max_iterations", "max_increment_iterations",
+                   "warm_iterations",
                    "initial_increment", "min_increment", "max_increment", "adaptive_increments"}
 
 
@@ -489,7 +492,7 @@ def newton_solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | N
     """Static equilibrium of ``problem`` by sparse (projected) Newton–Raphson, without fallback.
 
     Options, with their defaults and meaning in :data:`DEFAULTS`: rtol, atol, etol,
-    max_iterations, max_increment_iterations, stall_iterations, linear_solver ("cholmod" |
+    max_iterations, warm_iterations, max_increment_iterations, stall_iterations, linear_solver ("cholmod" |
     "superlu" | a backend object from solvers.linalg), initial_increment, min_increment,
     max_increment, grow, easy_iterations, adaptive_increments, clip_particles, max_step_mm,
     armijo, max_backtracks, reuse_below, max_reuse, initial_projection,
@@ -590,8 +593,9 @@ def newton_solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | N
                 stats["warm_start"] = "used"
             else:
                 start = _predict(model, lin, history, target, max_step)
+            budget = opts["warm_iterations" if warm_now else "max_increment_iterations"]
             point, iterations = _newton(model, lin, monitor, start, target, attempt, atol, opts, stats, max_step,
-                                        reuse_first=warm_now and lin.inherited)
+                                        int(budget), reuse_first=warm_now and lin.inherited)
         except _Failure as failure:
             lin.invalidate()
             if failure.reason in ("max-iterations", "callback"):
@@ -706,15 +710,16 @@ def _convergence(model: _Model, point: _Point, atol: float, opts: dict, stats: d
 
 
 def _newton(model: _Model, lin: _Linearisation, monitor: _Monitor, point: _Point, lam: float, attempt: int,
-            atol: float, opts: dict, stats: dict, max_step: float, reuse_first: bool = False):
-    """Newton iterations at load factor ``lam`` from ``point``: (converged point, iterations) or _Failure."""
+            atol: float, opts: dict, stats: dict, max_step: float, budget: int, reuse_first: bool = False):
+    """At most ``budget`` Newton iterations at load factor ``lam`` from ``point``:
+    (converged point, iterations) or _Failure."""
     free = model.free
     remaining = None  # energy the last step left to gain (None: no step yet)
     history = []  # relative residual after each iteration, for the stall test
     energies = []  # ... and Π
     window = int(opts["stall_iterations"])
     reuses, contraction, escapes = 0, np.inf, 0
-    for iteration in range(opts["max_increment_iterations"] + 1):
+    for iteration in range(budget + 1):
         rnorm, scale, tol = _convergence(model, point, atol, opts, stats, remaining or 0.0)
         if not np.isfinite(rnorm):
             raise _Failure("non-finite", "the residual is not finite")
@@ -728,7 +733,7 @@ def _newton(model: _Model, lin: _Linearisation, monitor: _Monitor, point: _Point
             history.clear()
             energies.clear()
             continue
-        if iteration == opts["max_increment_iterations"]:
+        if iteration == budget:
             break
         if stats["iterations"] >= opts["max_iterations"]:
             raise _Failure("max-iterations", f"{opts['max_iterations']} iterations in total")
@@ -798,7 +803,7 @@ def _newton(model: _Model, lin: _Linearisation, monitor: _Monitor, point: _Point
                 and energies[-window - 1] - energies[-1] < opts["stall_energy"] * point.energy_scale):
             raise _Failure("stalled", f"in {window} iterations the residual did not drop 10 % nor the energy "
                                       f"{opts['stall_energy']:g} of its scale")
-    raise _Failure("max-increment-iterations", f"no convergence in {opts['max_increment_iterations']} iterations")
+    raise _Failure("max-increment-iterations", f"no convergence in {budget} iterations")
 
 
 def _escape_saddle(model: _Model, lin: _Linearisation, point: _Point, max_step: float, stats: dict,

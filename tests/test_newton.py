@@ -401,3 +401,13 @@ def test_slender_column_that_buckles_stops_with_a_reason_or_converges():
         assert result.stats["load_factor"] < 1
         r = residual(island, result.displacements.ravel())[island.free_dofs]
         assert np.all(np.isfinite(r))
+
+
+def test_a_failing_warm_start_restarts_cold_after_warm_iterations():
+    problem, _ = three_support_top(20, 8, "weak")
+    cold = newton.solve(problem, fallback=None)
+    far = np.random.default_rng(3).normal(0.0, 0.2, problem.n_dofs)  # nothing like the solution
+    res = newton.solve(problem, warm_start=far, warm_iterations=2, fallback=None)
+    assert res.converged and res.stats["warm_start"] == "failed, restarted cold"
+    assert res.stats["iterations"] <= cold.stats["iterations"] + 3  # 2 wasted, then the cold solve
+    assert res.energy == pytest.approx(cold.energy, rel=1e-10)
