@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from _cases import three_support_top_problem
-from solvers import assembly, fire, newton, quickmin
+from solvers import fire, newton, quickmin
 
 DAMPED = {"quickmin": quickmin, "fire": fire}
 PAPER = dict(dt=0.02, dmax=0.02, mass=1.0, etol=1e-8, rate=1e-4, average=10)
@@ -54,8 +54,7 @@ def per_step_table(sizes):
 
 
 def cold_newton(problem, **options):
-    """Newton from an empty pattern cache (includes the symbolic analysis), and its seconds."""
-    assembly.clear_cache()
+    """Newton from scratch (its own pattern and symbolic analysis), and its seconds."""
     t0 = time.perf_counter()
     res = newton.solve(problem, **options)
     return res, time.perf_counter() - t0

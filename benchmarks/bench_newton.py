@@ -116,9 +116,9 @@ def main(argv=None):
             continue
         for name in args.potentials:
             problem, lattice = three_support_top_problem(nelx, nely, name, chi=args.chi)
-            assembly.clear_cache()
+            workspace = assembly.Workspace(problem)  # new: the cold solve includes the symbolic analysis
             t0 = time.perf_counter()
-            cold = newton.solve(problem, **options)
+            cold = newton.solve(problem, workspace=workspace, **options)
             cold_s = time.perf_counter() - t0
             fac_s = one_factorisation_seconds(problem, cold)
             s = cold.stats
@@ -130,13 +130,12 @@ def main(argv=None):
                 kappa = chi[lattice.bonds[:, 0]] ** 2 * chi[lattice.bonds[:, 1]] ** 2
                 warm_problem = problem.with_kappa(kappa)
                 t0 = time.perf_counter()
-                warm = newton.solve(warm_problem, warm_start=cold.displacements, **options)
+                warm = newton.solve(warm_problem, warm_start=cold.displacements, workspace=workspace, **options)
                 warm_s = time.perf_counter() - t0
                 w = warm.stats
                 line += (f" {warm_s:7.3f} {w.get('iterations', 0):3d} {w['factorisations']:3d} "
                          f"{warm_s / fac_s:8.1f} {warm.reason:>10}")
             print(line, flush=True)
-        assembly.clear_cache()
 
 
 if __name__ == "__main__":

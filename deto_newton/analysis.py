@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from solvers import fire, newton, quickmin
+from solvers.assembly import Workspace
 from solvers.problem import EquilibriumProblem
 from solvers.result import EquilibriumResult
 
@@ -36,12 +37,16 @@ def solver_function(name: str):
 
 
 def analyze_problem(problem: EquilibriumProblem, scene: Scene, solver: str = "newton",
-                    warm_start: np.ndarray | None = None, **options) -> EquilibriumResult:
-    """Solve ``problem`` with the scene's settings for ``solver``, overridden by ``options``."""
+                    warm_start: np.ndarray | None = None, workspace: Workspace | None = None,
+                    **options) -> EquilibriumResult:
+    """Solve ``problem`` with the scene's settings for ``solver``, overridden by ``options``.
+
+    Newton only: ``warm_start`` displacements, and a ``workspace`` shared by the solves of one
+    scene (pattern and symbolic factorisation computed once)."""
     solve = solver_function(solver)
     settings = {**scene.solver_options(solver), **options}
     if solver == "newton":
-        settings["warm_start"] = warm_start
+        settings.update(warm_start=warm_start, workspace=workspace)
     return solve(problem, **settings)
 
 

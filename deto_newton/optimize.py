@@ -11,6 +11,7 @@ from typing import Callable
 
 import numpy as np
 
+from solvers.assembly import Workspace
 from solvers.result import EquilibriumResult
 
 from .analysis import analyze_problem, validate_design
@@ -102,12 +103,14 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     reason = "converged" if converged else "max-steps"
     started = time.perf_counter()
     result = None
+    workspace = Workspace(equilibrium_problem(scene, state.chi)) if solver == "newton" else None
     while not converged and state.step < steps_cap:
         t0 = time.perf_counter()
         analysed_chi = state.chi
         problem = equilibrium_problem(scene, analysed_chi)
         warm = state.displacements if (warm_start and solver == "newton") else None
-        result = analyze_problem(problem, scene, solver=solver, warm_start=warm, **solver_options)
+        result = analyze_problem(problem, scene, solver=solver, warm_start=warm, workspace=workspace,
+                                 **solver_options)
         if not result.converged:
             reason = "equilibrium-failed"
             break
@@ -133,7 +136,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         # rest and record their path on the way; Newton's curve is traced separately, see run_output)
         warm = state.displacements if (warm_start and solver == "newton") else None
         final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=solver, warm_start=warm,
-                                trace_path=solver != "newton", **solver_options)
+                                workspace=workspace, trace_path=solver != "newton", **solver_options)
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,

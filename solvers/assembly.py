@@ -14,13 +14,11 @@ Like top88, everything that depends only on the pattern (which bonds, which DOFs
 is computed once in :class:`TangentAssembler`: the CSC structure and a sparse scatter
 operator S from the three distinct block entries (a, b, c) of every bond, plus the
 grounding spring, to the CSC data array. A tangent is then ``data = S @ coefficients``:
-one vectorised pass, no Python loop over bonds. :func:`assembler_for` keeps the
-assemblers of the last few patterns, so every design of an optimisation (same bonds, same
-supports, other κ) and every Newton iteration reuses the same one.
+one vectorised pass, no Python loop over bonds. :class:`Workspace` holds one
+assembler (and the backends with its symbolic factorisation) for a caller to reuse across
+every design of an optimisation (same bonds, same supports, other κ) and every Newton iteration.
 """
 from __future__ import annotations
-
-from collections import OrderedDict
 
 import numpy as np
 import scipy.sparse as sp
@@ -220,44 +218,24 @@ def _same_memory(x: np.ndarray, y: np.ndarray) -> bool:
     return ax["data"] == ay["data"] and ax["shape"] == ay["shape"] and ax["strides"] == ay["strides"]
 
 
-# --- pattern cache: one assembler (and whatever rides along, e.g. a factor) per scene --------
+# --- workspace: what the solves of one scene share ----------------------------------------------
 
-_CACHE: "OrderedDict[tuple, dict]" = OrderedDict()
-CACHE_SIZE = 3
+class Workspace:
+    """The assembler of one (bonds, free DOFs) pattern and the linear-solver backends that hold
+    its symbolic factorisation. Create it once per scene (the optimiser does) and pass it to
+    ``newton.solve(workspace=...)``: every design (other κ) and every Newton iteration then
+    reuses one pattern and one symbolic analysis."""
 
+    def __init__(self, problem: EquilibriumProblem):
+        self.assembler = TangentAssembler(problem.bonds, problem.n_particles, problem.free_dofs)
+        self._backends: dict[str, object] = {}
 
-def _cache_key(problem: EquilibriumProblem) -> tuple:
-    info = problem.bonds.__array_interface__
-    return (problem.n_particles, info["data"][0], info["shape"], info["strides"], len(problem.free_dofs))
+    def check(self, problem: EquilibriumProblem) -> None:
+        """ValueError unless ``problem`` has this workspace's pattern."""
+        self.assembler.check(problem)
 
-
-def workspace_for(problem: EquilibriumProblem) -> dict:
-    """The cached workspace {"assembler": TangentAssembler, ...} of the problem's pattern.
-
-    Keyed on the identity of the bonds array (``with_kappa`` keeps it) and checked against
-    the free DOFs, so every design of an optimisation shares one assembler and one symbolic
-    factorisation. The entry keeps a reference to the bonds, so the key cannot be reused by
-    another array while it is cached. Least recently used entries beyond CACHE_SIZE are dropped.
-    """
-    key = _cache_key(problem)
-    entry = _CACHE.get(key)
-    if entry is not None and entry["assembler"].matches(problem):
-        _CACHE.move_to_end(key)
-        return entry
-    entry = {"assembler": TangentAssembler(problem.bonds, problem.n_particles, problem.free_dofs),
-             "bonds_ref": problem.bonds}
-    _CACHE[key] = entry
-    _CACHE.move_to_end(key)
-    while len(_CACHE) > CACHE_SIZE:
-        _CACHE.popitem(last=False)
-    return entry
-
-
-def assembler_for(problem: EquilibriumProblem) -> TangentAssembler:
-    """The cached :class:`TangentAssembler` of the problem's (bonds, free DOFs) pattern."""
-    return workspace_for(problem)["assembler"]
-
-
-def clear_cache():
-    """Forget every cached assembler and factor (frees their memory)."""
-    _CACHE.clear()
+    def backend(self, name: str, make):
+        """The backend called ``name``, made by ``make(name)`` on first use."""
+        if name not in self._backends:
+            self._backends[name] = make(name)
+        return self._backends[name]

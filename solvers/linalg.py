@@ -54,10 +54,6 @@ class _Backend:
         """True when a numeric factorisation is held and solve() can be called."""
         return False
 
-    def holds_factor_of(self, matrix) -> bool:
-        """True when the held factorisation is of a matrix with ``matrix``'s sparsity pattern."""
-        return self.ready and self._same_pattern(matrix)
-
     def _same_pattern(self, matrix) -> bool:
         if self._indices is None:
             return False

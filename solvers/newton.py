@@ -40,8 +40,9 @@ Algorithm (DESIGN.md, "Sparse Newton"):
   in void-heavy designs the "instability" is a slender strut whose collapse takes long).
 * **Chord steps.** After a step that cut the residual below ``reuse_below`` × its previous
   value, the next step reuses the factorisation (a solve instead of a factorisation), at most
-  ``max_reuse`` times in a row. A warm start begins with a chord step on the factor the
-  backend still holds from the previous design (same pattern), which is often enough.
+  ``max_reuse`` times in a row. A solve never starts from a factor left by an earlier solve:
+  the result depends only on the problem and the warm start, so a resumed optimisation
+  repeats an uninterrupted one exactly.
 * **Globalisation.** Backtracking Armijo line search on Π (quadratic interpolation; a slack
   of a few ulps of the energy so steps below round-off are not rejected); a true-tangent step
   that gains clearly more than the quadratic model predicts (exponential stiffening) is
@@ -81,7 +82,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .assembly import TangentAssembler, block_coefficients, needs_projection, tangent_product, workspace_for
+from .assembly import TangentAssembler, Workspace, block_coefficients, needs_projection, tangent_product
 from .bonds import BondState, scatter_bond_forces
 from .linalg import NotPositiveDefinite, describe_dof, get_linear_solver
 from .problem import EquilibriumProblem
@@ -274,7 +275,6 @@ class _Linearisation:
         self.factor_coefficients = None  # its bond blocks, for K·v products
         self.kind, self.tau_used = "true", 0.0
         self.indefinite = False
-        self.inherited = False  # the backend still holds a factor of this pattern from an earlier solve
 
     def _factor(self, matrix, shift=0.0):
         t0 = time.perf_counter()
@@ -342,14 +342,12 @@ class _Linearisation:
     @property
     def reusable(self) -> bool:
         """A factorisation is held that a chord step may use."""
-        return self.factor_at is not None or self.inherited
+        return self.factor_at is not None
 
     def invalidate(self):
         self.factor_at = None
-        self.inherited = False
 
     def _done(self, point, kind, tau, coefficients):
-        self.inherited = False
         self.factor_at, self.factor_coefficients = point, coefficients
         self.kind, self.tau_used = kind, tau
         return kind
@@ -404,18 +402,15 @@ def _options(options: dict) -> dict:
     return merged
 
 
-def _backend_and_assembler(problem: EquilibriumProblem, linear_solver, assembler):
-    """Backend object and assembler; by name, the cached ones of the problem's pattern."""
-    if assembler is not None:
-        assembler.check(problem)
-        return get_linear_solver(linear_solver), assembler
-    workspace = workspace_for(problem)
+def _backend_and_assembler(problem: EquilibriumProblem, linear_solver, workspace: Workspace | None):
+    """Backend object and assembler: the workspace's (a new one when None) for a backend name."""
+    if workspace is None:
+        workspace = Workspace(problem)
+    else:
+        workspace.check(problem)
     if isinstance(linear_solver, str):
-        key = f"backend:{linear_solver}"
-        if key not in workspace:
-            workspace[key] = get_linear_solver(linear_solver)
-        return workspace[key], workspace["assembler"]
-    return get_linear_solver(linear_solver), workspace["assembler"]
+        return workspace.backend(linear_solver, get_linear_solver), workspace.assembler
+    return get_linear_solver(linear_solver), workspace.assembler
 
 
 def default_atol(problem: EquilibriumProblem) -> float:
@@ -436,7 +431,7 @@ _NOT_FOR_POLISH = {"warm_start", "trace_path", "path_points", "max_iterations", 
 
 
 def solve(problem: EquilibriumProblem, *, fallback: str | None = "fire", fallback_options: dict | None = None,
-          assembler: TangentAssembler | None = None, **options):
+          workspace: Workspace | None = None, **options):
     """Static equilibrium of ``problem`` by sparse (projected) Newton–Raphson, see :func:`newton_solve`.
 
     When Newton stops without converging (minimum increment, iteration cap, a failed line
@@ -448,7 +443,7 @@ def solve(problem: EquilibriumProblem, *, fallback: str | None = "fire", fallbac
     """
     if fallback not in FALLBACKS:
         raise ValueError(f"fallback = {fallback!r} is unknown; allowed: 'fire' or None")
-    first = newton_solve(problem, assembler=assembler, **options)
+    first = newton_solve(problem, workspace=workspace, **options)
     # a linear problem either solves in one factorisation or is singular (a mechanism):
     # dynamics cannot help there; a callback that stopped Newton meant it
     if first.converged or fallback is None or first.reason == "callback" or problem.is_linear:
@@ -462,7 +457,7 @@ def solve(problem: EquilibriumProblem, *, fallback: str | None = "fire", fallbac
                           initial_load_factor=float(first.stats.get("load_factor", 0.0)), **fire_options)
     # the polish keeps the caller's tolerances and backend, not the budgets that just ran out
     polish_options = {k: v for k, v in options.items() if k not in _NOT_FOR_POLISH}
-    polished = newton_solve(problem, assembler=assembler, warm_start=dynamics.displacements, **polish_options)
+    polished = newton_solve(problem, workspace=workspace, warm_start=dynamics.displacements, **polish_options)
     record = {"newton_reason": first.reason, "newton_iterations": first.stats.get("iterations", 0),
               "newton_load_factor": first.stats.get("load_factor", 0.0), "fire_reason": dynamics.reason,
               "fire_steps": dynamics.stats.get("steps", 0), "fire_seconds": dynamics.stats.get("seconds", 0.0),
@@ -488,7 +483,7 @@ def _extend_path(path: LoadPath, problem: EquilibriumProblem, final) -> LoadPath
                     reaction_kN=np.r_[path.reaction_kN, final.reaction], energy=np.r_[path.energy, final.energy])
 
 
-def newton_solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | None = None, **options):
+def newton_solve(problem: EquilibriumProblem, *, workspace: Workspace | None = None, **options):
     """Static equilibrium of ``problem`` by sparse (projected) Newton–Raphson, without fallback.
 
     Options, with their defaults and meaning in :data:`DEFAULTS`: rtol, atol, etol,
@@ -498,10 +493,9 @@ def newton_solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | N
     armijo, max_backtracks, reuse_below, max_reuse, initial_projection,
     raise_projection_below, escape_saddles, expand_ratio, max_expansion, trace_path,
     path_points, warm_start, callback, log.
-    ``assembler`` passes a prebuilt TangentAssembler; by default the cached one of the
-    problem's (bonds, free DOFs) pattern is used, with the cached backend when
-    ``linear_solver`` is a name, so the solves of an optimisation share one pattern and one
-    symbolic analysis.
+    ``workspace`` (a :class:`solvers.assembly.Workspace` of the problem's pattern) lets repeated
+    solves share one assembler and, when ``linear_solver`` is a name, one backend with its
+    symbolic analysis; without it every solve builds its own.
 
     Returns an EquilibriumResult. ``stats``: iterations, increments, increment_attempts,
     factorisations, failed_factorisations, solves, analyses, backtracks, expansions,
@@ -514,13 +508,12 @@ def newton_solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | N
     """
     t_start = time.perf_counter()
     opts = _options(options)
-    backend, assembler = _backend_and_assembler(problem, opts["linear_solver"], assembler)
+    backend, assembler = _backend_and_assembler(problem, opts["linear_solver"], workspace)
     counters0 = dict(backend.counters())
     model = _Model(problem, assembler, backend.triangle)
     monitor = _Monitor(opts["callback"], opts["log"])
     lin = _Linearisation(model, backend, monitor)
     lin.tau = float(opts["initial_projection"]) if opts["warm_start"] is None else 0.0
-    lin.inherited = opts["warm_start"] is not None and backend.holds_factor_of(assembler.csc(backend.triangle))
     atol = default_atol(problem) if opts["atol"] is None else float(opts["atol"])
     stats = {"iterations": 0, "increments": 0, "increment_attempts": 0, "backtracks": 0, "expansions": 0,
              "linear_solver": getattr(backend, "name", type(backend).__name__), "warm_start": "none",
@@ -595,7 +588,7 @@ def newton_solve(problem: EquilibriumProblem, *, assembler: TangentAssembler | N
                 start = _predict(model, lin, history, target, max_step)
             budget = opts["warm_iterations" if warm_now else "max_increment_iterations"]
             point, iterations = _newton(model, lin, monitor, start, target, attempt, atol, opts, stats, max_step,
-                                        int(budget), reuse_first=warm_now and lin.inherited)
+                                        int(budget))
         except _Failure as failure:
             lin.invalidate()
             if failure.reason in ("max-iterations", "callback"):
@@ -710,7 +703,7 @@ def _convergence(model: _Model, point: _Point, atol: float, opts: dict, stats: d
 
 
 def _newton(model: _Model, lin: _Linearisation, monitor: _Monitor, point: _Point, lam: float, attempt: int,
-            atol: float, opts: dict, stats: dict, max_step: float, budget: int, reuse_first: bool = False):
+            atol: float, opts: dict, stats: dict, max_step: float, budget: int):
     """At most ``budget`` Newton iterations at load factor ``lam`` from ``point``:
     (converged point, iterations) or _Failure."""
     free = model.free
@@ -739,8 +732,7 @@ def _newton(model: _Model, lin: _Linearisation, monitor: _Monitor, point: _Point
             raise _Failure("max-iterations", f"{opts['max_iterations']} iterations in total")
         stats["iterations"] += 1
         asm0, fac0, sol0 = model.seconds_assembly, lin.seconds_factorisation, lin.seconds_solve
-        chord = lin.reusable and reuses < opts["max_reuse"] and (
-            (iteration == 0 and reuse_first) or (iteration > 0 and contraction <= opts["reuse_below"]))
+        chord = lin.reusable and reuses < opts["max_reuse"] and iteration > 0 and contraction <= opts["reuse_below"]
         if chord:  # a solve with the factor of an earlier iterate (Shamanskii / chord step)
             kind = "chord"
             reuses += 1

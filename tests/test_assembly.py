@@ -7,8 +7,8 @@ from hypothesis import strategies as st
 
 from deto_newton.lattice import build_lattice
 from deto_newton.potentials import get_potential, potential_names
-from solvers import assembly
-from solvers.assembly import TangentAssembler, block_coefficients, tangent_product, workspace_for
+from solvers import newton
+from solvers.assembly import TangentAssembler, Workspace, block_coefficients, tangent_product
 from solvers.bonds import bond_state, internal_forces
 from solvers.linalg import Cholmod, NotPositiveDefinite, SuperLU, describe_dof, get_linear_solver
 from solvers.problem import EquilibriumProblem
@@ -127,17 +127,16 @@ def test_pattern_is_built_once_and_refilled():
 
 
 def test_workspace_is_shared_across_designs_and_not_across_supports():
-    assembly.clear_cache()
     problem = small_problem("weak", True, seed=1)
-    entry = workspace_for(problem)
-    assert workspace_for(problem.with_kappa(0.5 * problem.kappa)) is entry
+    workspace = Workspace(problem)
+    first = newton.solve(problem, workspace=workspace, fallback=None)
+    other_design = newton.solve(problem.with_kappa(0.5 * problem.kappa), workspace=workspace, fallback=None)
+    assert first.stats["analyses"] == 1 and other_design.stats["analyses"] == 0
     other_supports = EquilibriumProblem(
         positions=problem.positions, bonds=problem.bonds, rest_lengths=problem.rest_lengths,
         kappa=problem.kappa, potential=problem.potential, fixed_dofs=problem.fixed_dofs[:-1])
-    assert workspace_for(other_supports) is not entry
     with pytest.raises(ValueError):
-        entry["assembler"].check(other_supports)
-    assembly.clear_cache()
+        newton.solve(other_supports, workspace=workspace)
 
 
 # --- linear algebra -----------------------------------------------------------------------------

@@ -291,9 +291,9 @@ def test_cholmod_and_superlu_agree():
 
 
 def test_default_case_converges_to_1e_10_and_reuses_the_pattern():
-    assembly.clear_cache()
     problem, lat = three_support_top()
-    result = newton.solve(problem)
+    workspace = assembly.Workspace(problem)
+    result = newton.solve(problem, workspace=workspace)
     assert_equilibrium(result, problem)
     s = result.stats
     assert s["analyses"] == 1 and s["iterations"] <= 15
@@ -304,14 +304,15 @@ def test_default_case_converges_to_1e_10_and_reuses_the_pattern():
     chi = 0.3 + 0.01 * np.sin(lat.positions[:, 0] / 7.0)
     kappa = chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2
     other = problem.with_kappa(kappa)
-    warm = newton.solve(other, warm_start=result.displacements)
+    warm = newton.solve(other, warm_start=result.displacements, workspace=workspace)
     cold = newton.solve(other)
+    assert cold.stats["analyses"] == 1  # no workspace: its own pattern and symbolic analysis
     assert_equilibrium(warm, other)
     assert warm.stats["analyses"] == 0 and warm.stats["warm_start"] == "used"
     assert warm.stats["factorisations"] < cold.stats["factorisations"]
     assert np.isclose(warm.energy, cold.energy, rtol=1e-8)
     # re-solving the same design from its own solution: nothing to do
-    again = newton.solve(problem, warm_start=result.displacements)
+    again = newton.solve(problem, warm_start=result.displacements, workspace=workspace)
     assert again.stats["factorisations"] <= 1 and again.converged
 
 
