@@ -145,3 +145,21 @@ def test_cli_analyze_with_design_and_other_material(tmp_path, capsys):
     displacement = [float(r[0]) for r in rows]
     assert displacement[0] == 0 and displacement[-1] == pytest.approx(0.4) and len(rows) > 3
     assert plot.stat().st_size > 1000
+
+
+def test_resume_in_a_new_process_reproduces_history(tmp_path):
+    """Stop after 3 steps, resume in another process: the history equals an uninterrupted run's."""
+    import subprocess
+    import sys
+
+    def deto(*args):
+        subprocess.run([sys.executable, "-m", "deto_newton.cli", "run", "three_support_top", "--set", "lattice.nelx=24",
+                        "--set", "lattice.nely=8", "--quiet", *args], check=True, capture_output=True)
+
+    deto("--max-steps", "8", "--out", str(tmp_path / "whole"))
+    deto("--max-steps", "3", "--out", str(tmp_path / "parts"))
+    deto("--max-steps", "8", "--out", str(tmp_path / "parts"), "--resume")
+    whole = read_history_csv(tmp_path / "whole" / "history.csv")
+    parts = read_history_csv(tmp_path / "parts" / "history.csv")
+    assert len(whole) == 8 and _without_timings(parts) == _without_timings(whole)
+    assert np.array_equal(np.load(tmp_path / "parts" / "design.npz")["chi"], np.load(tmp_path / "whole" / "design.npz")["chi"])
