@@ -59,14 +59,17 @@ def scatter_bond_forces(problem: EquilibriumProblem, state: BondState, tension: 
     return g.ravel()
 
 
+def grounding_energy(problem: EquilibriumProblem, u: np.ndarray) -> float:
+    """½ k_g |u_f|² of the grounding springs on the free DOFs, kN·mm (0 without them)."""
+    if not problem.grounding_stiffness:
+        return 0.0
+    uf = u[problem.free_dofs]
+    return 0.5 * problem.grounding_stiffness * float(uf @ uf)
+
+
 def strain_energy(problem: EquilibriumProblem, u: np.ndarray) -> float:
     """Σ_b κ_b U(δ_b) + grounding-spring energy, kN·mm (excludes the work of applied forces)."""
-    state = bond_state(problem, u)
-    energy = float(np.sum(bond_energies(problem, state)))
-    if problem.grounding_stiffness:
-        uf = u[problem.free_dofs]
-        energy += 0.5 * problem.grounding_stiffness * float(uf @ uf)
-    return energy
+    return float(np.sum(bond_energies(problem, bond_state(problem, u)))) + grounding_energy(problem, u)
 
 
 def total_potential(problem: EquilibriumProblem, u: np.ndarray) -> float:

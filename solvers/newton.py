@@ -83,7 +83,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .assembly import TangentAssembler, Workspace, block_coefficients, needs_projection, tangent_product
-from .bonds import BondState, scatter_bond_forces
+from .bonds import BondState, bond_state, scatter_bond_forces
 from .linalg import NotPositiveDefinite, describe_dof, get_linear_solver
 from .problem import EquilibriumProblem
 from .result import LoadPath, make_result
@@ -187,9 +187,6 @@ class _Model:
         self.problem = problem
         self.assembler = assembler
         self.triangle = triangle
-        self.i, self.j = problem.bonds[:, 0], problem.bonds[:, 1]
-        self.d0 = problem.positions[self.j] - problem.positions[self.i]
-        self.n0 = self.d0 / problem.rest_lengths[:, None] if len(self.d0) else self.d0
         self.free = problem.free_dofs
         self.constrained = problem.constrained_dofs
         self.f_ext = problem.applied_forces
@@ -198,19 +195,11 @@ class _Model:
         self.seconds_assembly = 0.0
 
     def point(self, u: np.ndarray) -> _Point:
-        """Kinematics and Π at u: the same arithmetic as solvers.bonds, d0 computed once."""
+        """Kinematics (solvers.bonds) and Π at u."""
         t0 = time.perf_counter()
         p = self.problem
-        uu = u.reshape(-1, 2)
-        du = uu[self.j] - uu[self.i]
-        with np.errstate(all="ignore"):
-            if p.geometric_nonlinearity:
-                d = self.d0 + du
-                length = np.hypot(d[:, 0], d[:, 1])
-                state = BondState(delta=length - p.rest_lengths, length=length, direction=d / length[:, None])
-            else:
-                state = BondState(delta=np.einsum("bk,bk->b", self.n0, du), length=p.rest_lengths,
-                                  direction=self.n0)
+        with np.errstate(all="ignore"):  # a collapsed bond (L = 0) gives Π = inf below, not a warning
+            state = bond_state(p, u)
             energies = p.kappa * p.potential.energy(state.delta)
             strain = float(np.sum(energies))
             uf = u[self.free]

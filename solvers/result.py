@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .bonds import bond_energies, bond_forces, bond_state, internal_forces
+from .bonds import bond_energies, bond_forces, bond_state, grounding_energy, internal_forces
 from .problem import EquilibriumProblem
 
 
@@ -63,9 +63,7 @@ def make_result(problem: EquilibriumProblem, u: np.ndarray, converged: bool, rea
     g = internal_forces(problem, u)
     r = g - problem.applied_forces
     free = problem.free_dofs
-    energy = float(np.sum(energies))
-    if problem.grounding_stiffness:
-        energy += 0.5 * problem.grounding_stiffness * float(u[free] @ u[free])
+    energy = float(np.sum(energies)) + grounding_energy(problem, u)
     finite = np.all(np.isfinite(u)) and np.isfinite(energy)
     if not finite and converged:
         converged, reason = False, "non-finite"
