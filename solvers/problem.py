@@ -4,7 +4,7 @@ DOFs are flat: particle i has DOFs 2i (x) and 2i + 1 (y). Units: mm, kN, mg.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
@@ -92,7 +92,5 @@ class EquilibriumProblem:
         return u
 
     def with_kappa(self, kappa: np.ndarray) -> "EquilibriumProblem":
-        """The same problem with other bond scales (a new design); cached patterns stay valid."""
-        from dataclasses import replace
-
+        """The same problem with other bond scales (a new design); its Workspace stays valid."""
         return replace(self, kappa=kappa)
