@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 
 from deto_newton.lattice import build_lattice
 from deto_newton.potentials import get_potential, potential_names
+from deto_newton.sensitivity import bond_penalty
 from solvers import assembly, newton
 from solvers.bonds import residual
 from solvers.problem import EquilibriumProblem
@@ -31,24 +32,6 @@ def chain(name, n_bonds, stretch_mm, geometric_nonlinearity=True, kappa=0.7):
         positions=positions, bonds=bonds, rest_lengths=np.ones(n_bonds), kappa=np.full(n_bonds, kappa),
         potential=get_potential(name, K0, A), fixed_dofs=fixed, prescribed_dofs=[2 * n_bonds],
         prescribed_mm=[stretch_mm], geometric_nonlinearity=geometric_nonlinearity)
-
-
-def three_support_top(nelx=90, nely=30, name="weak", chi=0.3, imposed_mm=-0.4, **kwargs):
-    """DESIGN.md case 1, built from the lattice: bottom row pinned at 0-9, 40-49, 80-89 mm (scaled
-    with nelx), top-row particles in 40-49 mm: x fixed, y imposed."""
-    lat = build_lattice(nelx, nely)
-    s = (nelx - 1) / 89.0
-    bottom, top = lat.in_rows(0), lat.in_rows(-1)
-    pinned = np.concatenate([lat.in_box((lo * s, hi * s), candidates=bottom)
-                             for lo, hi in ((0, 9), (40, 49), (80, 89))])
-    plate = lat.in_box((40 * s, 49 * s), candidates=top)
-    chi = np.broadcast_to(np.asarray(chi, float), (lat.n_particles,))
-    kappa = chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2
-    problem = EquilibriumProblem(
-        positions=lat.positions, bonds=lat.bonds, rest_lengths=lat.rest_lengths, kappa=kappa,
-        potential=get_potential(name, K0, A), fixed_dofs=np.concatenate([2 * pinned, 2 * pinned + 1, 2 * plate]),
-        prescribed_dofs=2 * plate + 1, prescribed_mm=np.full(len(plate), imposed_mm), **kwargs)
-    return problem, lat
 
 
 def assert_equilibrium(result, problem):
@@ -209,7 +192,7 @@ def test_compressed_pair_buckles_to_zero_energy_and_names_the_soft_dof():
 
 # --- effects only where needed -------------------------------------------------------------------
 
-def test_linear_problem_is_one_factorisation_and_one_solve():
+def test_linear_problem_is_one_factorisation_and_one_solve(three_support_top):
     problem, _ = three_support_top(30, 10, "lin", geometric_nonlinearity=False)
     result = newton.solve(problem, linear_solver="cholmod")
     assert_equilibrium(result, problem)
@@ -232,7 +215,7 @@ def dense_linear_solution(problem):
     return u
 
 
-def test_linear_problem_matches_a_dense_solve():
+def test_linear_problem_matches_a_dense_solve(three_support_top):
     problem, _ = three_support_top(12, 6, "lin", chi=0.6, geometric_nonlinearity=False)
     result = newton.solve(problem)
     assert np.allclose(result.displacements.ravel(), dense_linear_solution(problem), rtol=0, atol=1e-12)
@@ -249,7 +232,7 @@ def test_singular_linear_problem_names_the_floating_particle():
     assert np.all(np.isfinite(result.displacements))
 
 
-def test_load_path_only_when_asked_and_at_the_requested_points():
+def test_load_path_only_when_asked_and_at_the_requested_points(three_support_top):
     problem, _ = three_support_top(20, 8, "weak")
     plain = newton.solve(problem)
     assert plain.path is None
@@ -269,7 +252,7 @@ def test_load_path_only_when_asked_and_at_the_requested_points():
     assert np.isclose(every.energy, traced.energy, rtol=1e-8)
 
 
-def test_linear_load_path_scales_without_extra_solves():
+def test_linear_load_path_scales_without_extra_solves(three_support_top):
     problem, _ = three_support_top(20, 8, "lin", geometric_nonlinearity=False)
     result = newton.solve(problem, trace_path=True, path_points=[0.5, 1.0])
     assert result.stats["factorisations"] == 1
@@ -279,7 +262,7 @@ def test_linear_load_path_scales_without_extra_solves():
 
 # --- backends, warm starts, monitors, reasons ---------------------------------------------------
 
-def test_cholmod_and_superlu_agree():
+def test_cholmod_and_superlu_agree(three_support_top):
     problem, _ = three_support_top(30, 10, "weak")
     a = newton.solve(problem, linear_solver="cholmod")
     b = newton.solve(problem, linear_solver="superlu")
@@ -290,8 +273,9 @@ def test_cholmod_and_superlu_agree():
     assert np.isclose(a.energy, b.energy, rtol=1e-9)
 
 
-def test_default_case_converges_to_1e_10_and_reuses_the_pattern():
-    problem, lat = three_support_top()
+def test_default_case_converges_to_1e_10_and_reuses_the_pattern(three_support_top):
+    problem, scene = three_support_top()
+    lat = scene.lattice
     workspace = assembly.Workspace(problem)
     result = newton.solve(problem, workspace=workspace)
     assert_equilibrium(result, problem)
@@ -302,8 +286,7 @@ def test_default_case_converges_to_1e_10_and_reuses_the_pattern():
     assert np.min(result.elongations) < -5 / A
     # next design: same pattern, no new symbolic analysis; a warm start needs few factorisations
     chi = 0.3 + 0.01 * np.sin(lat.positions[:, 0] / 7.0)
-    kappa = chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2
-    other = problem.with_kappa(kappa)
+    other = problem.with_kappa(bond_penalty(chi, lat.bonds, scene.optimization.p))
     warm = newton.solve(other, warm_start=result.displacements, workspace=workspace)
     cold = newton.solve(other)
     assert cold.stats["analyses"] == 1  # no workspace: its own pattern and symbolic analysis
@@ -316,7 +299,7 @@ def test_default_case_converges_to_1e_10_and_reuses_the_pattern():
     assert again.stats["factorisations"] <= 1 and again.converged
 
 
-def test_monitor_callback_and_log(capsys):
+def test_monitor_callback_and_log(capsys, three_support_top):
     problem, _ = three_support_top(20, 8, "weak")
     records = []
     result = newton.solve(problem, callback=records.append, log=True)
@@ -329,7 +312,7 @@ def test_monitor_callback_and_log(capsys):
     assert not stopped.converged and stopped.reason == "callback"
 
 
-def test_reasons_when_giving_up_are_explicit_and_never_nan():
+def test_reasons_when_giving_up_are_explicit_and_never_nan(three_support_top):
     problem, _ = three_support_top(20, 8, "weak_c", imposed_mm=-2.0)
     out = newton.solve(problem, max_iterations=3, fallback=None)
     assert not out.converged and out.reason == "max-iterations"
@@ -344,26 +327,29 @@ def test_reasons_when_giving_up_are_explicit_and_never_nan():
                                     "warm_start", "callback", "log"}
 
 
-# --- hard cases: converge, or stop with a reason; never NaN ---------------------------------------
+# --- hard cases: each converges, or gives up with one named reason; never NaN ---------------------
 
 @pytest.mark.parametrize("name", ["weak_c", "weak_t"])
-def test_two_millimetre_imposed_displacement(name):
+def test_two_millimetre_imposed_displacement_converges(name, three_support_top):
+    """Five times the case's imposed displacement, on the stiffening sides of weak_c and weak_t:
+    Newton converges (weak_c in ~130 iterations, weak_t in ~10)."""
     problem, _ = three_support_top(30, 10, name, imposed_mm=-2.0)
     result = newton.solve(problem)
     assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
-    assert result.reason in ("converged", "min-increment", "max-iterations")
+    assert result.reason == "converged"
     assert_equilibrium(result, problem)
     assert result.reaction > 0
 
 
-def test_void_everywhere_but_a_thin_solid_column():
+def test_void_everywhere_but_a_thin_solid_column(three_support_top):
     """χ = χ_min = 1e-3 (κ = 1e-12) everywhere except a column 4 particles wide from the plate to the
     centre support: the column carries the load (void particles have next to no stiffness)."""
-    problem, lat = three_support_top(30, 10, "weak")
+    problem, scene = three_support_top(30, 10, "weak")
+    lat = scene.lattice
     x = lat.positions[:, 0]
     centre = 0.5 * (x.min() + x.max())
     chi = np.where(np.abs(x - centre) <= 2.0, 1.0, 1e-3)
-    solid = problem.with_kappa(chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2)
+    solid = problem.with_kappa(bond_penalty(chi, lat.bonds, scene.optimization.p))
     result = newton.solve(solid)
     assert_equilibrium(result, solid)
     assert result.reaction > 0
@@ -371,40 +357,39 @@ def test_void_everywhere_but_a_thin_solid_column():
     assert np.sum(result.bond_energies[void]) < 1e-6 * result.energy
 
 
-def island_problem(column_half_width, grounding):
+def island_problem(three_support_top, column_half_width, grounding):
     """χ_min everywhere but a solid column under the plate and a solid disc floating in the void,
     joined to the rest only by χ_min bonds (κ = 1e-6 to the void, 1e-12 inside it)."""
-    problem, lat = three_support_top(40, 14, "weak", grounding_stiffness=grounding)
+    problem, scene = three_support_top(40, 14, "weak", grounding=grounding)
+    lat = scene.lattice
     x = lat.positions[:, 0]
     chi = np.where(np.linalg.norm(lat.positions - np.array([10.0, 5.0]), axis=1) <= 3.0, 1.0, 1e-3)
     chi[np.abs(x - 0.5 * x.max()) <= column_half_width] = 1.0
-    return problem.with_kappa(chi[lat.bonds[:, 0]] ** 2 * chi[lat.bonds[:, 1]] ** 2), chi
+    return problem.with_kappa(bond_penalty(chi, lat.bonds, scene.optimization.p)), chi
 
 
 @pytest.mark.parametrize("grounding", [0.0, 1e-6 * K0])
-def test_solid_island_floating_in_void(grounding):
-    island, chi = island_problem(2.5, grounding)
+def test_solid_island_floating_in_void(grounding, three_support_top):
+    island, chi = island_problem(three_support_top, 2.5, grounding)
     result = newton.solve(island)
     assert_equilibrium(result, island)
     assert result.reaction > 0
 
 
-def test_slender_column_that_buckles_stops_with_a_reason_or_converges():
+def test_slender_column_that_buckles_gives_up_at_max_iterations(three_support_top):
     """Two particles wide, on the weak plateau in compression, braced only by κ = 1e-12 bonds: the
-    column buckles and folds. Converge, or give up with a reason code; never NaN."""
-    island, _ = island_problem(1.0, 0.0)
+    column buckles. Newton alone (no FIRE fallback) does not finish the first load increment in 150
+    iterations and says so with max-iterations, leaving a finite state; never NaN."""
+    island, _ = island_problem(three_support_top, 1.0, 0.0)
     result = newton.solve(island, max_iterations=150, fallback=None)  # Newton's own stop (tests/test_fallback.py)
     assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
-    assert result.reason in ("converged", "min-increment", "max-iterations")
-    if result.converged:
-        assert_equilibrium(result, island)
-    else:
-        assert result.stats["load_factor"] < 1
-        r = residual(island, result.displacements.ravel())[island.free_dofs]
-        assert np.all(np.isfinite(r))
+    assert not result.converged and result.reason == "max-iterations"
+    assert result.stats["load_factor"] < 1
+    r = residual(island, result.displacements.ravel())[island.free_dofs]
+    assert np.all(np.isfinite(r))
 
 
-def test_a_failing_warm_start_restarts_cold_after_warm_iterations():
+def test_a_failing_warm_start_restarts_cold_after_warm_iterations(three_support_top):
     problem, _ = three_support_top(20, 8, "weak")
     cold = newton.solve(problem, fallback=None)
     far = np.random.default_rng(3).normal(0.0, 0.2, problem.n_dofs)  # nothing like the solution
