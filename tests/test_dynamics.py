@@ -34,6 +34,7 @@ import pytest
 
 from deto_newton.lattice import build_lattice
 from deto_newton.potentials import get_potential
+from deto_newton.sensitivity import bond_penalty
 from solvers import fire, newton, quickmin
 from solvers.bonds import residual, strain_energy
 from solvers.dynamics import EnergyMonitor, ForceField, Progress, Ramp, capped_step
@@ -42,7 +43,11 @@ from solvers.problem import EquilibriumProblem
 from solvers.quickmin import QuickMin
 
 SOLVERS = {"quickmin": quickmin, "fire": fire}
-CHI = 0.5
+CHI, P = 0.5, 2.0  # uniform design and penalty exponent: κ = χ⁴ on every bond
+
+
+def uniform_kappa(lat):
+    return bond_penalty(np.full(lat.n_particles, CHI), lat.bonds, P)
 
 
 def weak_displacement_case(target_mm=0.02, nelx=12, nely=6, material="weak", targets=None):
@@ -56,7 +61,7 @@ def weak_displacement_case(target_mm=0.02, nelx=12, nely=6, material="weak", tar
     fixed = np.sort(np.r_[2 * corners, 2 * corners + 1, 2 * plate])
     prescribed = np.full(len(plate), -target_mm) if targets is None else np.asarray(targets, float)
     return EquilibriumProblem(
-        lat.positions, lat.bonds, lat.rest_lengths, np.full(lat.n_bonds, CHI**4), get_potential(material),
+        lat.positions, lat.bonds, lat.rest_lengths, uniform_kappa(lat), get_potential(material),
         fixed_dofs=fixed, prescribed_dofs=2 * plate + 1, prescribed_mm=prescribed,
     )
 
@@ -71,7 +76,7 @@ def force_case(load_kN=0.05, material="lin", nelx=12, nely=6, geometric_nonlinea
     forces = np.zeros(2 * lat.n_particles)
     forces[2 * loaded + 1] = -load_kN
     return EquilibriumProblem(
-        lat.positions, lat.bonds, lat.rest_lengths, np.full(lat.n_bonds, CHI**4), get_potential(material),
+        lat.positions, lat.bonds, lat.rest_lengths, uniform_kappa(lat), get_potential(material),
         fixed_dofs=[2 * bottom[0], 2 * bottom[0] + 1, 2 * bottom[-1] + 1], applied_forces=forces,
         geometric_nonlinearity=geometric_nonlinearity,
     )
