@@ -2,14 +2,12 @@
 import numpy as np
 import pytest
 
-import deto_newton as dn
 from solvers import newton
 
 
 @pytest.fixture(scope="module")
-def problem():
-    scene = dn.load_case("three_support_top", nelx=20, nely=7, material="weak")
-    return dn.equilibrium_problem(scene, None)
+def problem(three_support_top):
+    return three_support_top(20, 7, "weak")[0]
 
 
 @pytest.fixture(scope="module")
