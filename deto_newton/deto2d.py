@@ -21,8 +21,9 @@ row-major (DESIGN.md "Lattice"). Each keyword maps onto the TOML schema of
     interaction TYPE K [A]              [material] potential, k0, a (required): lin, tanh = weak,
                                         e-x = weak_t, e+x = weak_c, sinh = stiff; A needed unless lin
     quickmin ETOL AVERAGE DMAX DT OUT_EVERY [yes]
-                                        [solver.quickmin] etol, average, dmax, dt; [output] dump_every,
-                                        dump_all (yes: dump every output step; also accepts no)
+                                        [solver.quickmin] etol, average, dmax, dt; OUT_EVERY and the dump
+                                        flag (yes | no) are checked, then ignored with a SceneWarning:
+                                        dumps every N damped-dynamics steps are not supported
     setforce x|y ID VALUE               [[force]] (kN), one table per (dof, value)
     fix x|y ID                          [[support]], one table per dof
     setdisp x|y ID VALUE RATE           [[imposed]] (mm), one table per (dof, value); RATE (mm/µs) is
@@ -129,6 +130,7 @@ class _File:
     dof_lines: list = field(default_factory=list)  # (Line, kind, particle, dof, value) of fix/setdisp/setforce
     rates: list = field(default_factory=list)  # (Line, rate) of setdisp
     thermo: list = field(default_factory=list)  # (Line, quantity, particle)
+    out_every: tuple | None = None  # (Line, OUT_EVERY, dump flag) of quickmin: checked, then ignored
 
     # --- argument checks ------------------------------------------------------------------
 
@@ -263,9 +265,9 @@ class _File:
             "dmax": self.number(line, 2, "DMAX", **positive),
             "dt": self.number(line, 3, "DT", **positive),
         }
-        out = self.raw["output"]
-        out["dump_every"] = self.number(line, 4, "OUT_EVERY", "int", lambda v: v >= 1, "must be an integer >= 1")
-        out["dump_all"] = len(line.args) == 6 and self.word(line, 5, "the dump flag", ("yes", "no")) == "yes"
+        every = self.number(line, 4, "OUT_EVERY", "int", lambda v: v >= 1, "must be an integer >= 1")
+        flag = self.word(line, 5, "the dump flag", ("yes", "no")) if len(line.args) == 6 else None
+        self.out_every = (line, every, flag)
 
     def _dof_line(self, line: Line, kind: str, n_args: int, value_name: str | None) -> None:
         self.count(line, n_args)
@@ -329,6 +331,13 @@ class _File:
         if self.rates:
             self._rate(raw)
         raw["output"]["thermo"] = [[quantity, particle] for _, quantity, particle in self.thermo]
+        if self.out_every is not None:
+            line, every, flag = self.out_every
+            ignored = f"OUT_EVERY = {every}" + (f" and the dump flag {flag}" if flag else "")
+            warnings.warn(SceneWarning(
+                f"{self.path}:{line.number}: quickmin: {ignored} ignored: dumps every N damped-dynamics "
+                f"steps are not supported (deto run --dump-every N dumps every N optimisation steps)"),
+                stacklevel=4)
 
         constrained = [2 * p + dof for _, kind, p, dof, _ in self.dof_lines if kind != "force"]
         if rigid_body_modes(lattice.positions, np.array(constrained, dtype=np.int64)):

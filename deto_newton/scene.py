@@ -17,8 +17,7 @@ TOML schema (every key but the marked ones has a default)::
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
-                    each optimisation step as history columns x_12, Fy_40 (see deto_newton.thermo);
-                    dump_every (damped-dynamics steps between outputs), dump_all = false
+                    each optimisation step as history columns x_12, Fy_40 (see deto_newton.thermo)
     [solver]        name = "newton" | "fire" | "quickmin"
     [solver.newton] / [solver.fire] / [solver.quickmin]   options of that solver (fire and
                     quickmin default to paper Table 2: dt = 0.02, dmax = 0.02, etol = 1e-8,

@@ -66,8 +66,6 @@ SCHEMA: dict[str, dict[str, _Key]] = {
     },
     "output": {
         "thermo": _Key("thermo", ()),  # particle ids checked against the lattice in _build
-        "dump_every": _Key("int", None, valid=lambda v: v >= 1, reason="must be an integer >= 1 (steps)"),
-        "dump_all": _Key("bool", False),
     },
 }
 DAMPED_KEYS = {

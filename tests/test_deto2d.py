@@ -98,8 +98,7 @@ def test_every_keyword_maps_onto_the_scene(tmp_path):
     assert scene.solver["name"] == "newton"
     assert scene.solver_options("quickmin") == {"etol": 1e-7, "average": 5, "dmax": 0.02, "dt": 0.005,
                                                 "rate": 2e-4}
-    assert scene._raw["output"] == {"dump_every": 500, "dump_all": True,
-                                    "thermo": [["x", 64], ["y", 64], ["Fx", 30], ["Fy", 0]]}
+    assert scene._raw["output"] == {"thermo": [["x", 64], ["y", 64], ["Fx", 30], ["Fy", 0]]}
     assert scene.thermo == (("x", 64), ("y", 64), ("Fx", 30), ("Fy", 0))
     assert scene.fixed_dofs.tolist() == [[0, 0], [0, 1], [1, 0], [11, 1]]
     assert scene.prescribed.tolist() == [[63, 1, -0.05], [64, 1, -0.05]]
@@ -120,7 +119,7 @@ def test_defaults_of_an_original_file(tmp_path):
     assert (opt.move, opt.p, opt.chi_min) == (0.2, 2.0, CHI_MIN_FOR_ZERO)  # DETO2D's move, not ours
     assert scene.initial_chi is None and np.all(scene.initial_design() == 0.5)
     assert scene.physics.grounding_stiffness > 0
-    assert scene._raw["output"]["dump_all"] is False
+    assert scene._raw["output"] == {"thermo": [["y", 64], ["Fy", 64]]}  # OUT_EVERY is not kept
     assert scene.solver_options("quickmin")["rate"] == 1e-4  # no setdisp: the paper's rate
     assert scene.name == "model" and scene.source.endswith("model.dat")
 
@@ -152,9 +151,32 @@ def test_filtering_off(tmp_path):
     assert scene.optimization.filter is False
 
 
-def test_quickmin_without_dump_flag_and_with_no(tmp_path):
-    scene = load_quietly(write(tmp_path, replace(ORIGINAL, "10000", "10000 no")))
-    assert scene._raw["output"] == {"dump_every": 10000, "dump_all": False, "thermo": [["y", 64], ["Fy", 64]]}
+@pytest.mark.parametrize("args, ignored", [
+    ("10000", "OUT_EVERY = 10000 ignored"), ("10000 no", "OUT_EVERY = 10000 and the dump flag no ignored"),
+    ("500 yes", "OUT_EVERY = 500 and the dump flag yes ignored")])
+def test_quickmin_out_every_and_dump_flag_are_ignored_with_one_warning(tmp_path, args, ignored):
+    path = write(tmp_path, replace(ORIGINAL, "10000", args))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        scene = load_case(path)
+    messages = [str(w.message) for w in caught if issubclass(w.category, SceneWarning) and "OUT_EVERY" in str(w.message)]
+    assert len(messages) == 1, messages
+    assert re.search(rf"model\.dat:5: quickmin: {ignored}: dumps every N damped-dynamics steps are not "
+                     rf"supported", messages[0]), messages
+    assert scene._raw["output"] == {"thermo": [["y", 64], ["Fy", 64]]}
+    assert scene.solver_options("quickmin")["average"] == 10  # the rest of the line is read
+
+
+def test_quickmin_repeated_warns_once_about_out_every(tmp_path):
+    text = replace(ORIGINAL, "quickmin 5e-9 10 0.01 0.01 10000", "quickmin 5e-9 10 0.01 0.01 10000\n"
+                                                                  "quickmin 5e-9 10 0.01 0.01 500 yes")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load_case(write(tmp_path, text))
+    messages = [str(w.message) for w in caught if issubclass(w.category, SceneWarning) and "OUT_EVERY" in str(w.message)]
+    assert messages == [f"{tmp_path / 'model.dat'}:6: quickmin: OUT_EVERY = 500 and the dump flag yes ignored: "
+                        "dumps every N damped-dynamics steps are not supported (deto run --dump-every N dumps "
+                        "every N optimisation steps)"]
 
 
 def test_comments_anywhere_on_a_line(tmp_path):
@@ -390,8 +412,7 @@ value = -0.1
 
 
 def test_output_thermo_in_toml(tmp_path):
-    path = write(tmp_path, TOML + '[output]\nthermo = [["x", 12], ["Fy", 40], ["x", 12]]\ndump_every = 10\n',
-                 "scene.toml")
+    path = write(tmp_path, TOML + '[output]\nthermo = [["x", 12], ["Fy", 40], ["x", 12]]\n', "scene.toml")
     scene = load_case(path)
     assert scene.thermo == (("x", 12), ("Fy", 40))
     assert scene.to_dict()["output"] == {"thermo": [["x", 12], ["Fy", 40]]}
@@ -404,8 +425,8 @@ def test_output_thermo_in_toml(tmp_path):
     ('thermo = [["x", 1.5]]', "must be an array of"),
     ('thermo = ["x", 12]', "must be an array of"),
     ('thermo = [["x", 69]]', r"has particle ids outside 0\.\.68: \[\[\"x\", 69\]\]"),
-    ("dump_every = 0", r"\[output\] dump_every = 0 must be an integer >= 1"),
-    ("dump_all = 1", r"\[output\] dump_all = 1 is not true or false"),
+    ("dump_every = 10", r"\[output\] dump_every: unknown key"),  # removed: nothing wrote the dumps
+    ("dump_all = true", r"\[output\] dump_all: unknown key"),
     ("dumps = 1", r"\[output\] dumps: unknown key"),
 ])
 def test_output_section_errors(tmp_path, line, pattern):
