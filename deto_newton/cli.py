@@ -10,7 +10,9 @@ import numpy as np
 
 import cases
 
-from .analysis import SOLVERS, analyze
+from solvers.registry import solver_names
+
+from .analysis import analyze, solver_spec
 from .errors import SceneError
 from .oc import OptimalityCriteriaError
 from .optimize import optimize
@@ -87,7 +89,7 @@ def _cmd_analyze(args) -> int:
         if "chi" not in data:
             raise CommandError(f"--design {args.design}: the file has no 'chi' array")
         chi = data["chi"]
-    curve = {"path_points": np.linspace(0.0, 1.0, PATH_POINTS)} if args.solver == "newton" else {}
+    curve = {"path_points": np.linspace(0.0, 1.0, PATH_POINTS)} if solver_spec(args.solver).takes_path_points else {}
     result = analyze(scene, chi=chi, solver=args.solver, trace_path=True, **curve)
     disp, reaction = force_displacement(result)
     print(f"deto: {scene.name}, material {scene.material.potential}, solver {args.solver}: "
@@ -109,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     def common(p):
         p.add_argument("case", help="case name (see `deto cases`), a TOML scene or a DETO2D .dat file")
         p.add_argument("--material", choices=potential_names(), help="bond potential (overrides the case)")
-        p.add_argument("--solver", choices=list(SOLVERS), default="newton")
+        p.add_argument("--solver", choices=solver_names(), default="newton")
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scene setting, e.g. --set optimization.f=0.35 (repeatable)")
 

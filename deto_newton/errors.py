@@ -6,6 +6,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from solvers.registry import solver_names
+
 
 def show_value(value) -> str:
     """A value written as it would appear in a TOML file (for error messages)."""
@@ -38,7 +40,7 @@ def show_key(key: str) -> str:
         return f"[[{name}]] #{number}" + (f" {rest}" if rest else "")
     if not dot:
         return key
-    if head == "solver" and rest.partition(".")[0] in ("newton", "fire", "quickmin") and "." in rest:
+    if head == "solver" and rest.partition(".")[0] in solver_names() and "." in rest:
         table, _, leaf = rest.partition(".")
         return f"[solver.{table}] {leaf}"
     return f"[{head}] {rest}"

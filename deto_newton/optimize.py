@@ -14,16 +14,16 @@ import numpy as np
 from solvers.assembly import Workspace
 from solvers.result import EquilibriumResult
 
-from .analysis import analyze_problem, validate_design
+from .analysis import analyze_problem, solver_spec
 from .checkpoint import OptimizationState, load_checkpoint, save_checkpoint
 from .filtering import SensitivityFilter
 from .oc import oc_update
-from .scene import Scene, equilibrium_problem
+from .scene import Scene, equilibrium_problem, validate_design
 from .sensitivity import sensitivities
 from .thermo import thermo_columns
 
 
-class StepReport(dict):
+class OptimizationStep(dict):
     """What ``callback`` receives after each step: the history record (a dict), plus the
     design that was analysed (``chi``) and its equilibrium (``equilibrium``)."""
 
@@ -54,7 +54,6 @@ def _fingerprint(scene: Scene, solver: str, options: dict) -> str:
 
 def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: EquilibriumResult,
                  chi: np.ndarray, change: float, seconds: float) -> dict:
-    stats = result.stats
     internal = result.reactions + applied_forces
     return {
         "step": step,
@@ -64,9 +63,9 @@ def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: Eq
         "volume_fraction": float(np.mean(chi)),
         "max_change": change,
         "solver_reason": result.reason,
-        "iterations": int(stats.get("iterations", stats.get("steps", 0))),
-        "factorisations": int(stats.get("factorisations", 0)),
-        "solver_seconds": float(stats.get("seconds_total", stats.get("seconds", 0.0))),
+        "iterations": result.iterations,
+        "factorisations": result.factorisations,
+        "solver_seconds": result.seconds,
         "seconds": seconds,
         **thermo_columns(scene.thermo, result.positions, internal),
     }
@@ -81,17 +80,19 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     warm-started from the previous step unless ``warm_start=False``; damped dynamics
     restart from the undeformed state as in the paper), computes sensitivities, filters
     them and updates χ. ``callback(report)`` is called after every step with a
-    :class:`StepReport` (the history record, the analysed design and its equilibrium). With
+    :class:`OptimizationStep` (the history record, the analysed design and its equilibrium). With
     ``checkpoint`` the state is saved atomically after every step; ``resume=True``
     continues from it and ends with exactly the history of an uninterrupted run
     (the timing columns aside).
     """
     opt = scene.optimization
+    spec = solver_spec(solver)
+    warm_start = warm_start and spec.takes_warm_start
     steps_cap = opt.max_steps if max_steps is None else int(max_steps)
     lattice = scene.lattice
     target_volume = opt.f * lattice.n_particles
     design_filter = SensitivityFilter.from_lattice(lattice, opt.r_min, opt.beta) if opt.filter else None
-    fingerprint = _fingerprint(scene, solver, solver_options)
+    fingerprint = _fingerprint(scene, spec.name, solver_options)
     checkpoint = Path(checkpoint) if checkpoint is not None else None
     reporter = _progress_reporter(progress, steps_cap)
 
@@ -103,13 +104,13 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     reason = "converged" if converged else "max-steps"
     started = time.perf_counter()
     result = None
-    workspace = Workspace(equilibrium_problem(scene, state.chi)) if solver == "newton" else None
+    workspace = Workspace(equilibrium_problem(scene, state.chi)) if spec.takes_workspace else None
     while not converged and state.step < steps_cap:
         t0 = time.perf_counter()
         analysed_chi = state.chi
         problem = equilibrium_problem(scene, analysed_chi)
-        warm = state.displacements if (warm_start and solver == "newton") else None
-        result = analyze_problem(problem, scene, solver=solver, warm_start=warm, workspace=workspace,
+        warm = state.displacements if warm_start else None
+        result = analyze_problem(problem, scene, solver=spec.name, warm_start=warm, workspace=workspace,
                                  **solver_options)
         if not result.converged:
             reason = "equilibrium-failed"
@@ -126,7 +127,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
             save_checkpoint(checkpoint, state, fingerprint)
         reporter(record)
         if callback is not None:
-            callback(StepReport(record, analysed_chi, result))
+            callback(OptimizationStep(record, analysed_chi, result))
         if change < opt.tol:
             converged, reason = True, "converged"
     reporter(None)
@@ -134,9 +135,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     if reason != "equilibrium-failed":
         # the final design's equilibrium, reached as every step's was (damped dynamics ramp from
         # rest and record their path on the way; Newton's curve is traced separately, see run_output)
-        warm = state.displacements if (warm_start and solver == "newton") else None
-        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=solver, warm_start=warm,
-                                workspace=workspace, trace_path=solver != "newton", **solver_options)
+        warm = state.displacements if warm_start else None
+        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=spec.name, warm_start=warm,
+                                workspace=workspace, trace_path=spec.restarts_from_rest, **solver_options)
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,

@@ -49,7 +49,6 @@ Because regions are relative, every case also runs at other sizes (``nelx=``, ``
 from __future__ import annotations
 
 import copy
-import importlib
 import tomllib
 import warnings
 from collections.abc import Callable, Mapping
@@ -59,19 +58,18 @@ from pathlib import Path
 
 import numpy as np
 
+from solvers.options import InvalidOption, UnknownOption
 from solvers.problem import EquilibriumProblem
+from solvers.registry import UnknownSolver, get_solver, solver_names
 
 from .errors import SceneError, SceneWarning, show_key, show_value
 from .lattice import Lattice, build_lattice
 from .potentials import Potential, get_potential
 from .regions import REGION_KEYS, SELECTION_TOLERANCE, select_region  # SELECTION_TOLERANCE: re-exported
-from .schema import DAMPED_KEYS, SCHEMA, coerce, ParseContext, read_section, section_table
+from .schema import SCHEMA, coerce, ParseContext, read_section, section_table
 from .sensitivity import bond_penalty
 
 GROUNDING_FACTOR = 1.0e-6  # `grounding = true`: spring stiffness = GROUNDING_FACTOR · k0 on every free DOF
-SOLVER_NAMES = ("newton", "fire", "quickmin")
-_SOLVER_ALIASES = {"quick-min": "quickmin", "quick_min": "quickmin"}
-DAMPED_DEFAULTS = {"dt": 0.02, "dmax": 0.02, "etol": 1e-8, "rate": 1e-4, "average": 10}  # paper Table 2
 DOF_NAMES = ("x", "y")
 
 TABLES = {  # array-of-tables name -> its keys
@@ -207,7 +205,7 @@ class Scene:
 
     def solver_options(self, name: str | None = None) -> dict:
         """Keyword options for solver ``name`` (default: the scene's [solver] name)."""
-        name = _SOLVER_ALIASES.get(name, name) if name else self.solver["name"]
+        name = get_solver(name).name if name else self.solver["name"]
         return copy.deepcopy(self.solver.get(name, {}))
 
     def to_dict(self) -> dict:
@@ -291,18 +289,32 @@ def load_case(name_or_path: str | PathLike, **overrides) -> Scene:
     return _build(raw, default_name=stem, source=source, overrides=overrides)
 
 
+def validate_design(scene: Scene, chi) -> np.ndarray:
+    """χ as a float array of one value per particle in [χ_min, 1]: the scene's initial design
+    when None, a number everywhere when a number; a SceneError naming the value otherwise."""
+    n = scene.lattice.n_particles
+    if chi is None:
+        return scene.initial_design()
+    chi = np.asarray(chi, dtype=float)
+    if chi.ndim == 0:
+        chi = np.full(n, float(chi))
+    if chi.shape != (n,):
+        raise SceneError("chi", chi.shape, f"is the wrong shape: one value per particle, ({n},), or a number "
+                                           f"is needed")
+    chi_min = scene.optimization.chi_min
+    bad = ~np.isfinite(chi) | (chi < chi_min * (1 - 1e-12)) | (chi > 1.0)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise SceneError("chi", float(chi[i]), f"(particle {i}) is outside [chi_min, 1] = [{chi_min}, 1]")
+    return chi
+
+
 def equilibrium_problem(scene: Scene, chi=None) -> EquilibriumProblem:
-    """The equilibrium of ``scene`` for design ``chi`` ((N,) or a number; the scene's initial
-    design when None): κ_b = χ_i^p χ_j^p, flat DOFs 2·particle + dof."""
+    """The equilibrium of ``scene`` for design ``chi`` (see :func:`validate_design`):
+    κ_b = χ_i^p χ_j^p, flat DOFs 2·particle + dof."""
     lat = scene.lattice
     n = lat.n_particles
-    if chi is None:
-        chi = scene.initial_design()
-    chi = np.broadcast_to(np.asarray(chi, dtype=float), (n,)) if np.ndim(chi) == 0 else np.asarray(chi, dtype=float)
-    if chi.shape != (n,):
-        raise ValueError(f"chi has shape {chi.shape}; the scene has {n} particles")
-    if not np.all(np.isfinite(chi)) or np.any(chi < 0):
-        raise ValueError("chi must be finite and >= 0")
+    chi = validate_design(scene, chi)
     applied = None
     if len(scene.forces):
         applied = np.zeros(2 * n)
@@ -360,15 +372,6 @@ def rigid_body_modes(positions: np.ndarray, constrained_dofs: np.ndarray) -> lis
 
 # --- building a scene from its raw dict ------------------------------------------------------
 
-def _solver_option_names(name: str):
-    """The options solver ``name`` accepts, when its module says (``OPTIONS``)."""
-    try:
-        module = importlib.import_module(f"solvers.{name}")
-    except ImportError:
-        return None
-    return getattr(module, "OPTIONS", None)
-
-
 def _is_plain(value) -> bool:
     if isinstance(value, (bool, int, float, str, np.integer, np.floating, np.bool_)):
         return True
@@ -377,36 +380,33 @@ def _is_plain(value) -> bool:
 
 
 def _read_solver(ctx: ParseContext, raw: Mapping) -> dict:
+    """[solver] name and the [solver.NAME] tables, each checked by its solver's options type."""
     table = section_table(ctx, raw, "solver")
-    allowed = ("name", *SOLVER_NAMES)
+    allowed = ("name", *solver_names())
     for key in table:
         if key not in allowed:
             raise ctx.unknown(f"solver.{key}", table[key], allowed)
     name = coerce(ctx, "solver.name", table.get("name", "newton"), "str")
-    name = _SOLVER_ALIASES.get(name, name)
-    if name not in SOLVER_NAMES:
-        raise ctx.error("solver.name", table["name"], f"is unknown; allowed: {', '.join(SOLVER_NAMES)}")
+    try:
+        name = get_solver(name).name
+    except UnknownSolver as error:
+        raise ctx.error("solver.name", table["name"], str(error).split(" is ", 1)[1]) from None
     out = {"name": name}
-    for solver in SOLVER_NAMES:
+    for solver in solver_names():
         sub = table.get(solver, {})
         if not isinstance(sub, Mapping):
             raise ctx.error(f"solver.{solver}", sub, f"must be a table [solver.{solver}]")
-        accepted = _solver_option_names(solver) if sub else None
-        options = dict(DAMPED_DEFAULTS) if solver in ("fire", "quickmin") else {}
         for key, value in sub.items():
-            path = f"solver.{solver}.{key}"
-            if accepted is not None and key not in accepted:
-                raise ctx.unknown(path, value, accepted)
-            if solver != "newton" and key in DAMPED_KEYS:
-                spec = DAMPED_KEYS[key]
-                options[key] = coerce(ctx, path, value, spec.kind)
-                if not spec.valid(options[key]):
-                    raise ctx.error(path, value, spec.reason)
-            elif _is_plain(value):
-                options[key] = value
-            else:
-                raise ctx.error(path, value, "must be a number, string, boolean or an array of these")
-        out[solver] = options
+            if not _is_plain(value):
+                raise ctx.error(f"solver.{solver}.{key}", value, "must be a number, string, boolean or an array of these")
+        try:
+            get_solver(solver).options(**sub)
+        except UnknownOption as error:
+            key = error.names[0]
+            raise ctx.unknown_option(f"solver.{solver}.{key}", sub[key], error.allowed, error.closest) from None
+        except InvalidOption as error:
+            raise ctx.error(f"solver.{solver}.{error.name}", sub[error.name], error.reason) from None
+        out[solver] = dict(sub)
     return out
 
 
@@ -532,9 +532,9 @@ def _override_target(raw: Mapping, parts: list[str], override: str, value) -> tu
     if head == "solver":
         if parts[1:] == ["name"]:
             return "str", "solver.name"
-        if len(parts) == 3 and parts[1] in SOLVER_NAMES:
+        if len(parts) == 3 and parts[1] in solver_names():
             return "any", ".".join(parts)
-        raise unknown(["solver.name"] + [f"solver.{s}.OPTION" for s in SOLVER_NAMES])
+        raise unknown(["solver.name"] + [f"solver.{s}.OPTION" for s in solver_names()])
     if head in TABLES:
         count = len(raw.get(head, [])) if isinstance(raw.get(head), list) else 0
         if len(parts) < 3 or not parts[1].isdigit() or not 1 <= int(parts[1]) <= count:

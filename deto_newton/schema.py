@@ -68,14 +68,6 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "thermo": _Key("thermo", ()),  # particle ids checked against the lattice in _build
     },
 }
-DAMPED_KEYS = {
-    "dt": _Key("float", **_positive(" (µs)")),
-    "dmax": _Key("float", **_positive(" (mm)")),
-    "mass": _Key("float", **_positive(" (mg)")),
-    "etol": _Key("float", **_positive()),
-    "rate": _Key("float", **_positive(" (mm/µs)")),
-    "average": _Key("int", valid=lambda v: v >= 1, reason="must be an integer >= 1"),
-}
 
 
 # --- reading raw values -------------------------------------------------------------------
@@ -89,6 +81,14 @@ class ParseContext:
     def error(self, key: str, value, reason: str) -> SceneError:
         via = f" (set by override {self.origins[key]})" if key in self.origins else ""
         return SceneError(key, value, reason, message=f"{show_key(key)} = {show_value(value)}{via} {reason}")
+
+    def unknown_option(self, key: str, value, allowed, closest: str | None) -> SceneError:
+        """An unknown key of a [solver.NAME] table, with the closest valid name."""
+        via = f" (set by override {self.origins[key]})" if key in self.origins else ""
+        hint = f"; did you mean {closest!r}?" if closest else ""
+        section, _, name = key.rpartition(".")
+        return SceneError(key, value, "is an unknown key", message=(
+            f"{show_key(key)}{via}: unknown key {name!r} in [{section}]{hint} (allowed: {', '.join(allowed)})"))
 
     def unknown(self, key: str, value, allowed) -> SceneError:
         via = f" (set by override {self.origins[key]})" if key in self.origins else ""

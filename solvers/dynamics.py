@@ -10,6 +10,11 @@ An integrator (:class:`solvers.quickmin.QuickMin`, :class:`solvers.fire.Fire`) o
 how one step moves the state; :func:`run` holds the loop, the convergence test, the
 monitor and the bookkeeping, in one place, for both.
 
+``stats`` (extras of both): solver, simulated_time_us, velocity_resets, energy_evaluations,
+ramp_steps (steps when every target was reached), criterion ("etol" or "ftol"),
+relative_energy_change (last block mean), load_factor, dt_final_us. Steps are the result's
+``iterations``.
+
 Units: mm, kN, mg, µs (F/m in kN/mg is an acceleration in mm/µs²).
 """
 from __future__ import annotations
@@ -20,157 +25,45 @@ from dataclasses import dataclass, field
 from typing import Callable, Protocol
 
 import numpy as np
-import scipy.sparse as sp
 
+from .forcefield import ACCUMULATE, ForceField
+from .linalg import dot
+from .options import is_number, require, require_count, require_optional_positive, require_positive
 from .problem import EquilibriumProblem
 from .result import EquilibriumResult, LoadPath, make_result, reaction_along_imposed
 
-RESET_DELAY = 10  # steps after a velocity reset before the energy criterion is checked
 PATH_POINTS = 50  # load-path samples along the ramp when trace_path=True
-ACCUMULATE = ("sparse", "bincount")
 
 
-# --- forces ------------------------------------------------------------------------------
+# --- options: the paper's Table 2, written once -------------------------------------------
 
 
-def dot(a: np.ndarray, b: np.ndarray) -> float:
-    """a·b for 1-D arrays without BLAS: OpenBLAS threads its dot above ~10^4 entries, and
-    when the other cores are busy that stalls every step (2.5–10× slower per step at
-    N = 25,000, measured); einsum's own loop costs ~10 µs more per call there."""
-    return float(np.einsum("i,i->", a, b))
+@dataclass(frozen=True)
+class DampedOptions:
+    """What quick-min and FIRE share. Defaults: the paper's Table 2."""
 
+    dt: float = 0.02  # time step, µs (FIRE: the initial one)
+    dmax: float = 0.02  # largest move of a coordinate per step, mm
+    mass: float | None = None  # particle mass, mg (None: problem.mass_mg, 1 mg)
+    etol: float | None = 1e-8  # averaged relative energy change to stop at (None: off)
+    ftol: float | None = None  # max |F| over free DOFs to stop at, kN (None: off)
+    rate: float = 1e-4  # ramp rate of the imposed displacements, mm/µs
+    average: int = 10  # steps per block of the energy criterion
+    reset_delay: int = 10  # steps after a velocity reset before the energy criterion is checked
+    max_steps: int | None = None  # None: 10^6 plus twice the nominal ramp length
+    callback_every: int = 1000  # steps between callback calls
+    accumulate: str = "sparse"  # force accumulation: "sparse" incidence product or "bincount"
 
-
-@dataclass(frozen=True, eq=False)
-class ForceField:
-    """Per-step force and energy evaluation with every index array precomputed.
-
-    Works on a flat (2N,) displacement vector. Bond kinematics are those of
-    :mod:`solvers.bonds`, evaluated on x and y components separately, in preallocated
-    (M,) work buffers (a single ForceField is not thread-safe). ``accumulate="sparse"``
-    gathers bond vectors with the (M, N) transposed incidence matrix and scatters bond
-    forces with the (N, M) incidence matrix; ``"bincount"`` uses ``take`` and
-    ``np.bincount``. Sparse is the faster at every size benchmarked
-    (benchmarks/bench_dynamics.py) and the default.
-    """
-
-    problem: EquilibriumProblem
-    bond_i: np.ndarray  # (M,) first particle of each bond
-    bond_j: np.ndarray  # (M,) second particle
-    d0x: np.ndarray  # (M,) undeformed bond vector i -> j, mm
-    d0y: np.ndarray
-    n0x: np.ndarray  # (M,) undeformed unit bond vector
-    n0y: np.ndarray
-    constrained: np.ndarray  # fixed and prescribed DOFs, whose force is zeroed
-    free_mask: np.ndarray  # (2N,) 1.0 on free DOFs, 0.0 elsewhere
-    incidence: sp.csr_matrix | None  # (N, M): +1 at (j, b), −1 at (i, b)
-    incidence_t: sp.csr_matrix | None  # (M, N): row b gives x_j − x_i
-    buffers: tuple  # two (M,) work arrays
-    accumulate: str
-
-    @classmethod
-    def build(cls, problem: EquilibriumProblem, accumulate: str = "sparse") -> "ForceField":
-        if accumulate not in ACCUMULATE:
-            raise ValueError(f"accumulate={accumulate!r}: allowed {', '.join(ACCUMULATE)}")
-        i = np.ascontiguousarray(problem.bonds[:, 0], dtype=np.intp)
-        j = np.ascontiguousarray(problem.bonds[:, 1], dtype=np.intp)
-        d0 = problem.positions[j] - problem.positions[i]
-        n, m = problem.n_particles, len(i)
-        incidence = incidence_t = None
-        if accumulate == "sparse":
-            bonds = np.arange(m)
-            incidence = sp.csr_matrix(
-                (np.r_[np.ones(m), -np.ones(m)], (np.r_[j, i], np.r_[bonds, bonds])), shape=(n, m)
-            )
-            incidence_t = incidence.T.tocsr()
-        free_mask = np.zeros(problem.n_dofs)
-        free_mask[problem.free_dofs] = 1.0
-        return cls(
-            problem=problem, bond_i=i, bond_j=j,
-            d0x=d0[:, 0].copy(), d0y=d0[:, 1].copy(),
-            n0x=d0[:, 0] / problem.rest_lengths, n0y=d0[:, 1] / problem.rest_lengths,
-            constrained=np.asarray(problem.constrained_dofs, dtype=np.intp), free_mask=free_mask,
-            incidence=incidence, incidence_t=incidence_t, buffers=(np.empty(m), np.empty(m)),
-            accumulate=accumulate,
-        )
-
-    def _differences(self, values: np.ndarray) -> np.ndarray:
-        """(M,) values[j] − values[i] for an (N,) array."""
-        if self.incidence_t is not None:
-            return self.incidence_t @ values
-        return values.take(self.bond_j) - values.take(self.bond_i)
-
-    def _scatter(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
-        """(2N,) Σ over bonds of +f at end j and −f at end i."""
-        g = np.empty(self.problem.n_dofs)
-        if self.incidence is not None:
-            g[0::2] = self.incidence @ fx
-            g[1::2] = self.incidence @ fy
-        else:
-            n = self.problem.n_particles
-            i, j = self.bond_i, self.bond_j
-            g[0::2] = np.bincount(j, fx, n) - np.bincount(i, fx, n)
-            g[1::2] = np.bincount(j, fy, n) - np.bincount(i, fy, n)
-        return g
-
-    def _internal(self, u: np.ndarray, with_energy: bool) -> tuple[np.ndarray, float]:
-        """(g = ∂U/∂u (2N,), strain energy U or nan) at displacement u."""
-        p = self.problem
-        work, delta = self.buffers
-        if p.geometric_nonlinearity:
-            dx = self._differences(u[0::2])  # current bond vectors d0 + (u_j − u_i): adding the
-            dy = self._differences(u[1::2])  # small displacement difference keeps δ accurate
-            dx += self.d0x
-            dy += self.d0y
-            np.multiply(dx, dx, out=work)
-            np.multiply(dy, dy, out=delta)
-            np.add(work, delta, out=work)
-            length = np.sqrt(work, out=work)
-            np.subtract(length, p.rest_lengths, out=delta)
-            scale = p.potential.force(delta)
-            np.multiply(scale, p.kappa, out=scale)
-            np.divide(scale, length, out=scale)  # tension / current length
-            np.multiply(dx, scale, out=dx)
-            np.multiply(dy, scale, out=dy)
-            g = self._scatter(dx, dy)
-        else:
-            dux = self._differences(u[0::2])
-            duy = self._differences(u[1::2])
-            np.multiply(self.n0x, dux, out=delta)
-            np.multiply(self.n0y, duy, out=work)
-            np.add(delta, work, out=delta)
-            tension = p.potential.force(delta)
-            np.multiply(tension, p.kappa, out=tension)
-            g = self._scatter(np.multiply(tension, self.n0x, out=dux), np.multiply(tension, self.n0y, out=duy))
-        energy = math.nan
-        if with_energy:
-            energy = dot(p.kappa, p.potential.energy(delta))
-        if p.grounding_stiffness:
-            uf = u * self.free_mask
-            g += p.grounding_stiffness * uf
-            if with_energy:
-                energy += 0.5 * p.grounding_stiffness * dot(uf, uf)
-        return g, energy
-
-    def evaluate(self, u: np.ndarray, with_energy: bool = False) -> tuple[np.ndarray, float]:
-        """Force F = −∂Π/∂u (2N,), zero on fixed and prescribed DOFs, and the strain energy U
-        (nan unless ``with_energy``): one bond-kinematics pass for both.
-
-        The monitor watches U, not Π = U − f_ext·u: under force control Π is flat at the
-        minimum (its error is quadratic in the displacement error, U's is linear), so a
-        relative-change test on Π stops 10–100× farther from equilibrium (measured).
-        """
-        g, energy = self._internal(u, with_energy)
-        force = self.problem.applied_forces - g
-        force[self.constrained] = 0.0
-        return force, energy
-
-    def internal_forces(self, u: np.ndarray) -> np.ndarray:
-        """(2N,) ∂U/∂u including constrained DOFs (for reactions)."""
-        return self._internal(u, False)[0]
-
-    def strain_energy(self, u: np.ndarray) -> float:
-        return self._internal(u, True)[1]
+    def __post_init__(self):
+        require_positive(self, "dt", "dmax", "rate")
+        require_optional_positive(self, "mass", "ftol")
+        require(self, "etol", self.etol is None or (is_number(self.etol) and self.etol >= 0),
+                "must be None or a number >= 0")
+        require_count(self, "average", "callback_every")
+        require_count(self, "reset_delay", minimum=0)
+        require(self, "max_steps", self.max_steps is None or (isinstance(self.max_steps, int)
+                                                              and self.max_steps >= 0), "must be None or >= 0")
+        require(self, "accumulate", self.accumulate in ACCUMULATE, f"is unknown; allowed: {', '.join(ACCUMULATE)}")
 
 
 # --- the imposed-displacement ramp ------------------------------------------------------
@@ -301,22 +194,6 @@ class Progress:
                 f"dt {self.dt_us:.3e}  dU/U {self.relative_energy_change:.2e}")
 
 
-# --- option checking --------------------------------------------------------------------
-
-
-def reject_unknown(solver: str, unknown: dict, allowed) -> None:
-    """TypeError naming every unknown option (solvers take options through ``**options``)."""
-    if unknown:
-        names = ", ".join(repr(k) for k in sorted(unknown))
-        raise TypeError(f"{solver}.solve: unknown option(s) {names}; allowed: {', '.join(allowed)}")
-
-
-def check_positive(solver: str, **values) -> None:
-    for name, value in values.items():
-        if not (value is not None and np.isfinite(value) and value > 0):
-            raise ValueError(f"{solver}.solve: {name}={value!r} must be a positive finite number")
-
-
 def initial_state(problem: EquilibriumProblem, initial_displacements) -> np.ndarray:
     """Flat (2N,) starting displacement: zero (undeformed) unless given; fixed DOFs at zero."""
     u = np.zeros(problem.n_dofs)
@@ -344,10 +221,9 @@ class _Counters:
     path: list = field(default_factory=list)
 
 
-def run(problem: EquilibriumProblem, integrator: Integrator, *, rate: float, etol: float | None,
-        ftol: float | None, average: int, reset_delay: int, max_steps: int | None,
-        callback: Callable[[Progress], object] | None, callback_every: int, trace_path: bool,
-        initial_displacements, initial_load_factor: float, accumulate: str = "sparse") -> EquilibriumResult:
+def run(problem: EquilibriumProblem, integrator: Integrator, opts: DampedOptions, *,
+        callback: Callable[[Progress], object] | None, trace_path: bool, initial_displacements,
+        initial_load_factor: float) -> EquilibriumResult:
     """Drive ``integrator`` under the paper's ramp-and-relax protocol; see the module docstring.
 
     Each step: evaluate F (and U once the targets are reached) at the current state; test
@@ -359,17 +235,16 @@ def run(problem: EquilibriumProblem, integrator: Integrator, *, rate: float, eto
     """
     if not 0.0 <= initial_load_factor <= 1.0:
         raise ValueError(f"initial_load_factor={initial_load_factor!r} must lie in [0, 1]")
-    if average < 1 or reset_delay < 0:
-        raise ValueError(f"average={average!r} must be >= 1 and reset_delay={reset_delay!r} >= 0")
-    force_field = ForceField.build(problem, accumulate)
+    etol, ftol, reset_delay, max_steps = opts.etol, opts.ftol, opts.reset_delay, opts.max_steps
+    force_field = ForceField.build(problem, opts.accumulate)
     u = initial_state(problem, initial_displacements)
-    ramp = Ramp(problem.prescribed_dofs, problem.prescribed_mm, rate)
+    ramp = Ramp(problem.prescribed_dofs, problem.prescribed_mm, opts.rate)
     ramp.start(u, initial_load_factor)
     if max_steps is None:  # generous: twice the nominal ramp at the initial dt, plus 10^6
         max_steps = 1_000_000 + 2 * int(ramp.nominal_time_us(u) / integrator.dt)
     use_etol = bool(etol) and etol > 0
     state = integrator.init(problem.n_dofs)
-    monitor = EnergyMonitor(average)
+    monitor = EnergyMonitor(opts.average)
     count = _Counters()
     last_finite = u.copy()
     next_path_point = initial_load_factor
@@ -400,7 +275,7 @@ def run(problem: EquilibriumProblem, integrator: Integrator, *, rate: float, eto
                 reason, criterion = "converged", "etol"
             elif settled and ftol is not None and np.max(np.abs(force)) < ftol:
                 reason, criterion = "converged", "ftol"
-            if callback is not None and (count.steps % callback_every == 0 or reason):
+            if callback is not None and (count.steps % opts.callback_every == 0 or reason):
                 callback(Progress(integrator.name, count.steps, count.time_us, ramp.load_factor(u), energy,
                                   float(np.max(np.abs(force))), dt_used, monitor.last_average))
             if trace_path and not settled and ramp.load_factor(u) >= next_path_point:
@@ -431,11 +306,8 @@ def run(problem: EquilibriumProblem, integrator: Integrator, *, rate: float, eto
             path = LoadPath(load_factor=cols[0], displacement_mm=cols[1], reaction_kN=cols[2], energy=cols[3])
         stats = {
             "solver": integrator.name,
-            "steps": count.steps,
             "simulated_time_us": count.time_us,
-            "seconds": time.perf_counter() - started,
             "velocity_resets": count.velocity_resets,
-            "force_evaluations": count.force_evaluations + getattr(state, "extra_force_evaluations", 0),
             "energy_evaluations": count.energy_evaluations,
             "ramp_steps": count.ramp_steps,
             "criterion": criterion,
@@ -443,6 +315,8 @@ def run(problem: EquilibriumProblem, integrator: Integrator, *, rate: float, eto
             "load_factor": ramp.load_factor(u),
             "dt_final_us": getattr(state, "dt", dt_used),
         }
-        result = make_result(problem, u, reason == "converged", reason, stats, path)
-    result.stats["seconds"] = time.perf_counter() - started
+        force_evaluations = count.force_evaluations + getattr(state, "extra_force_evaluations", 0)
+        result = make_result(problem, u, reason == "converged", reason, stats, path, iterations=count.steps,
+                             force_evaluations=force_evaluations)
+    result.seconds = time.perf_counter() - started
     return result

@@ -20,11 +20,52 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import RESET_DELAY, ForceField, StepReport, capped_step, check_positive, dot, reject_unknown, run
+from .dynamics import DampedOptions, StepReport, capped_step, run
+from .forcefield import ForceField
+from .linalg import dot
+from .options import is_number, require, require_bool, require_count, require_optional_positive, require_positive, resolve
 from .problem import EquilibriumProblem
 from .result import EquilibriumResult
 
 INTEGRATORS = ("semi-implicit", "explicit")
+
+
+@dataclass(frozen=True)
+class FireOptions(DampedOptions):
+    """The shared damped-dynamics options (Table 2) plus FIRE 2.0's own, LAMMPS defaults."""
+
+    dt_max: float | None = None  # µs (None: 10 × dt, LAMMPS tmax)
+    dt_min: float | None = None  # µs (None: 0.02 × dt, LAMMPS tmin)
+    alpha0: float = 0.25
+    alpha_shrink: float = 0.99
+    dt_grow: float = 1.1
+    dt_shrink: float = 0.5
+    delay: int = 20  # N_delay
+    half_step_back: bool = True
+    initial_delay: bool = True
+    integrator: str = "semi-implicit"
+    max_uphill: int | None = 2000  # stop after this many consecutive P <= 0 steps (LAMMPS vdfmax)
+
+    def __post_init__(self):
+        super().__post_init__()
+        require_positive(self, "dt_grow", "dt_shrink")
+        require_optional_positive(self, "dt_max", "dt_min")
+        require_count(self, "delay", minimum=0)
+        require_bool(self, "half_step_back", "initial_delay")
+        require(self, "integrator", self.integrator in INTEGRATORS, f"is unknown; allowed: {', '.join(INTEGRATORS)}")
+        require(self, "max_uphill", self.max_uphill is None or (isinstance(self.max_uphill, int)
+                                                                and self.max_uphill >= 0), "must be None or >= 0")
+        dt_max, dt_min = self.time_step_bounds()
+        require(self, "dt", dt_min <= self.dt <= dt_max, f"must lie in [dt_min, dt_max] = [{dt_min}, {dt_max}]")
+        require(self, "alpha0", is_number(self.alpha0) and 0 < self.alpha0 < 1, "must lie in (0, 1)")
+        require(self, "alpha_shrink", is_number(self.alpha_shrink) and 0 < self.alpha_shrink <= 1,
+                "must lie in (0, 1]")
+        require(self, "dt_shrink", self.dt_shrink < 1 <= self.dt_grow, "must be < 1 <= dt_grow")
+
+    def time_step_bounds(self) -> tuple[float, float]:
+        """(dt_max, dt_min) in µs, the LAMMPS defaults 10·dt and 0.02·dt where not set."""
+        return (10.0 * self.dt if self.dt_max is None else self.dt_max,
+                0.02 * self.dt if self.dt_min is None else self.dt_min)
 
 
 @dataclass
@@ -42,30 +83,30 @@ class FireState:
 
 @dataclass(frozen=True)
 class Fire:
-    """The FIRE 2.0 integrator: ``init`` and ``step`` over a :class:`FireState`. LAMMPS defaults."""
+    """The FIRE 2.0 integrator: ``init`` and ``step`` over a :class:`FireState`."""
 
-    dt: float = 0.02  # initial time step, µs
-    dmax: float = 0.02  # mm
-    mass: float = 1.0  # mg
-    dt_max: float = 0.2  # µs (LAMMPS tmax = 10 × dt)
-    dt_min: float = 0.0004  # µs (LAMMPS tmin = 0.02 × dt)
-    alpha0: float = 0.25
-    alpha_shrink: float = 0.99
-    dt_grow: float = 1.1
-    dt_shrink: float = 0.5
-    delay: int = 20  # N_delay
-    half_step_back: bool = True
-    initial_delay: bool = True
-    integrator: str = "semi-implicit"
-    max_uphill: int | None = 2000  # stop after this many consecutive P <= 0 steps (LAMMPS vdfmax)
+    options: FireOptions
+    mass: float  # mg
+    dt_max: float  # µs
+    dt_min: float  # µs
     name: str = "fire"
 
-    def init(self, n_dofs: int) -> FireState:
-        return FireState(velocity=np.zeros(n_dofs), work=np.empty(n_dofs), dt=self.dt, alpha=self.alpha0)
+    @classmethod
+    def from_options(cls, options: FireOptions, mass: float) -> "Fire":
+        dt_max, dt_min = options.time_step_bounds()
+        return cls(options=options, mass=mass, dt_max=dt_max, dt_min=dt_min)
 
+    @property
+    def dt(self) -> float:
+        return self.options.dt
+
+    def init(self, n_dofs: int) -> FireState:
+        return FireState(velocity=np.zeros(n_dofs), work=np.empty(n_dofs), dt=self.options.dt,
+                         alpha=self.options.alpha0)
     def step(self, state: FireState, u: np.ndarray, force: np.ndarray, force_sq: float,
              field: ForceField) -> StepReport:
         """Advance u (in place) by one FIRE step from the force at u."""
+        o = self.options
         v, work = state.velocity, state.work
         power = dot(v, force)
         v_sq = dot(v, v)
@@ -74,29 +115,29 @@ class Fire:
         if power > 0.0:
             state.uphill_streak = 0
             mixing = (1.0 - state.alpha, state.alpha * math.sqrt(v_sq / force_sq) if force_sq > 0 else 0.0)
-            if state.steps - state.last_negative > self.delay:
-                state.dt = min(state.dt * self.dt_grow, self.dt_max)
-                state.alpha *= self.alpha_shrink
+            if state.steps - state.last_negative > o.delay:
+                state.dt = min(state.dt * o.dt_grow, self.dt_max)
+                state.alpha *= o.alpha_shrink
         else:
             state.last_negative = state.steps
             state.uphill_streak += 1
-            if not (self.initial_delay and state.steps < self.delay):
-                state.alpha = self.alpha0
-                if state.dt * self.dt_shrink >= self.dt_min:
-                    state.dt *= self.dt_shrink
+            if not (o.initial_delay and state.steps < o.delay):
+                state.alpha = o.alpha0
+                if state.dt * o.dt_shrink >= self.dt_min:
+                    state.dt *= o.dt_shrink
             reset = v_sq > 0.0
-            if reset and self.half_step_back and state.last_dt > 0.0:
+            if reset and o.half_step_back and state.last_dt > 0.0:
                 u -= np.multiply(v, 0.5 * state.last_dt, out=work)
                 force, _ = field.evaluate(u)
                 state.extra_force_evaluations += 1
             v[:] = 0.0
-            if self.max_uphill is not None and state.uphill_streak > self.max_uphill:
+            if o.max_uphill is not None and state.uphill_streak > o.max_uphill:
                 stop = "max-uphill"
         largest = float(np.max(np.abs(force if mixing is None else v, out=work))) if len(v) else 0.0
         # right after a reset v = 0: cap with the velocity this step is about to produce
         max_speed = state.dt * largest / self.mass if mixing is None else largest
-        dt = capped_step(state.dt, max_speed, self.dmax)
-        if self.integrator == "semi-implicit":
+        dt = capped_step(state.dt, max_speed, o.dmax)
+        if o.integrator == "semi-implicit":
             v += np.multiply(force, dt / self.mass, out=work)
             if mixing is not None:
                 v *= mixing[0]
@@ -113,45 +154,17 @@ class Fire:
         return StepReport(dt_us=dt, velocity_reset=reset, stop=stop)
 
 
-OPTIONS = ("dt", "dmax", "mass", "etol", "ftol", "rate", "average", "reset_delay", "max_steps", "callback",
-           "callback_every", "trace_path", "initial_displacements", "initial_load_factor", "accumulate",
-           "dt_max", "dt_min", "alpha0", "alpha_shrink", "dt_grow", "dt_shrink", "delay", "half_step_back",
-           "initial_delay", "integrator", "max_uphill")
-
-
-def solve(problem: EquilibriumProblem, *, dt: float = 0.02, dmax: float = 0.02, mass: float | None = None,
-          etol: float | None = 1e-8, ftol: float | None = None, rate: float = 1e-4, average: int = 10,
-          reset_delay: int = RESET_DELAY, max_steps: int | None = None, callback=None,
-          callback_every: int = 1000, trace_path: bool = False, initial_displacements=None,
-          initial_load_factor: float = 0.0, accumulate: str = "sparse",
-          dt_max: float | None = None, dt_min: float | None = None, alpha0: float = 0.25,
-          alpha_shrink: float = 0.99, dt_grow: float = 1.1, dt_shrink: float = 0.5, delay: int = 20,
-          half_step_back: bool = True, initial_delay: bool = True, integrator: str = "semi-implicit",
-          max_uphill: int | None = 2000, **unknown) -> EquilibriumResult:
+def solve(problem: EquilibriumProblem, options: FireOptions | None = None, *, callback=None,
+          trace_path: bool = False, initial_displacements=None, initial_load_factor: float = 0.0,
+          **overrides) -> EquilibriumResult:
     """Static equilibrium by FIRE 2.0 under the paper's ramp-and-relax protocol.
 
-    ``dt`` is the initial step; ``dt_max`` and ``dt_min`` default to 10·dt and 0.02·dt
-    (LAMMPS tmax, tmin). Ramp, d_max cap, energy criterion (``etol``, ``average``,
-    ``reset_delay``), the optional force criterion ``ftol`` (kN, max |F| over free DOFs),
-    ``max_steps``, ``callback`` and the initial state are as in :func:`solvers.quickmin.solve`.
-    Extra stop reason "max-uphill": more than ``max_uphill`` consecutive steps with F·v ≤ 0.
+    ``options`` (:class:`FireOptions`) with ``overrides``. Ramp, d_max cap, energy criterion,
+    the optional force criterion ``ftol`` and the per-call arguments are as in
+    :func:`solvers.quickmin.solve`. Extra stop reason "max-uphill": more than ``max_uphill``
+    consecutive steps with F·v ≤ 0.
     """
-    reject_unknown("fire", unknown, OPTIONS)
-    mass = problem.mass_mg if mass is None else mass
-    dt_max = 10.0 * dt if dt_max is None else dt_max
-    dt_min = 0.02 * dt if dt_min is None else dt_min
-    check_positive("fire", dt=dt, dmax=dmax, mass=mass, rate=rate, dt_max=dt_max, dt_min=dt_min,
-                   dt_grow=dt_grow, dt_shrink=dt_shrink, callback_every=callback_every)
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"fire.solve: integrator={integrator!r}; allowed: {', '.join(INTEGRATORS)}")
-    if not (dt_min <= dt <= dt_max and 0 < alpha0 < 1 and 0 < alpha_shrink <= 1 and dt_shrink < 1 <= dt_grow):
-        raise ValueError("fire.solve: need dt_min <= dt <= dt_max, 0 < alpha0 < 1, 0 < alpha_shrink <= 1, "
-                         "dt_shrink < 1 <= dt_grow")
-    fire = Fire(dt=dt, dmax=dmax, mass=mass, dt_max=dt_max, dt_min=dt_min, alpha0=alpha0,
-                alpha_shrink=alpha_shrink, dt_grow=dt_grow, dt_shrink=dt_shrink, delay=delay,
-                half_step_back=half_step_back, initial_delay=initial_delay, integrator=integrator,
-                max_uphill=max_uphill)
-    return run(problem, fire, rate=rate, etol=etol, ftol=ftol, average=average, reset_delay=reset_delay,
-               max_steps=max_steps, callback=callback, callback_every=callback_every, trace_path=trace_path,
-               initial_displacements=initial_displacements, initial_load_factor=initial_load_factor,
-               accumulate=accumulate)
+    opts = resolve(FireOptions, "fire", options, overrides)
+    mass = problem.mass_mg if opts.mass is None else opts.mass
+    return run(problem, Fire.from_options(opts, mass), opts, callback=callback, trace_path=trace_path,
+               initial_displacements=initial_displacements, initial_load_factor=initial_load_factor)

@@ -17,6 +17,16 @@ import numpy as np
 import scipy.sparse as sp
 
 
+def dot(a: np.ndarray, b: np.ndarray) -> float:
+    """a·b of 1-D arrays without BLAS.
+
+    numpy's bundled OpenBLAS and the system OpenBLAS that CHOLMOD links each keep a thread
+    pool; on 2 cores their spinning threads slow factorisations and solves several-fold, and a
+    BLAS dot above ~10^4 entries stalls when the other core is busy (benchmarks/README.md).
+    """
+    return float(np.einsum("i,i->", a, b))
+
+
 class NotPositiveDefinite(Exception):
     """The matrix is not (numerically) positive definite; ``column`` is a row/column of it."""
 

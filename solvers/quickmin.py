@@ -15,9 +15,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .dynamics import RESET_DELAY, ForceField, StepReport, capped_step, check_positive, dot, reject_unknown, run
+from .dynamics import DampedOptions, StepReport, capped_step, run
+from .forcefield import ForceField
+from .linalg import dot
+from .options import resolve
 from .problem import EquilibriumProblem
 from .result import EquilibriumResult
+
+
+@dataclass(frozen=True)
+class QuickMinOptions(DampedOptions):
+    """Quick-min has only the shared damped-dynamics options (the paper's Table 2)."""
 
 
 @dataclass
@@ -30,9 +38,9 @@ class QuickMinState:
 class QuickMin:
     """The quick-min integrator: ``init`` and ``step`` over a :class:`QuickMinState`."""
 
-    dt: float = 0.02  # µs
-    dmax: float = 0.02  # mm
-    mass: float = 1.0  # mg
+    dt: float  # µs
+    dmax: float  # mm
+    mass: float  # mg
     name: str = "quickmin"
 
     def init(self, n_dofs: int) -> QuickMinState:
@@ -54,37 +62,26 @@ class QuickMin:
         return StepReport(dt_us=dt, velocity_reset=reset)
 
 
-OPTIONS = ("dt", "dmax", "mass", "etol", "ftol", "rate", "average", "reset_delay", "max_steps", "callback",
-           "callback_every", "trace_path", "initial_displacements", "initial_load_factor", "accumulate")
-
-
-def solve(problem: EquilibriumProblem, *, dt: float = 0.02, dmax: float = 0.02, mass: float | None = None,
-          etol: float | None = 1e-8, ftol: float | None = None, rate: float = 1e-4, average: int = 10,
-          reset_delay: int = RESET_DELAY, max_steps: int | None = None, callback=None,
-          callback_every: int = 1000, trace_path: bool = False, initial_displacements=None,
-          initial_load_factor: float = 0.0, accumulate: str = "sparse", **unknown) -> EquilibriumResult:
+def solve(problem: EquilibriumProblem, options: QuickMinOptions | None = None, *, callback=None,
+          trace_path: bool = False, initial_displacements=None, initial_load_factor: float = 0.0,
+          **overrides) -> EquilibriumResult:
     """Static equilibrium by quick-min under the paper's ramp-and-relax protocol.
 
-    Defaults are the paper's Table 2: dt = 0.02 µs, dmax = 0.02 mm, etol = 1e-8,
-    rate = 1e-4 mm/µs; ``mass`` defaults to ``problem.mass_mg`` (1 mg). Converged when every
-    target is reached, at least ``reset_delay`` steps have passed since the last velocity
-    reset, and the relative energy change averaged over ``average`` steps is below ``etol``
-    (or, if given, the largest free-DOF force is below ``ftol`` kN). ``max_steps`` defaults
-    to 10^6 plus twice the nominal ramp length. ``callback(progress)`` is called every
-    ``callback_every`` steps with a :class:`solvers.dynamics.Progress`.
-    ``initial_displacements`` (2N,) and ``initial_load_factor`` continue from a given state
-    (fixed DOFs are set to zero, prescribed ones to initial_load_factor × target).
-    ``trace_path=True`` records ~50 samples (load factor, imposed magnitude, reaction, strain
-    energy) of the dynamic state along the ramp, plus the final state, in ``result.path``.
-    ``accumulate`` picks the force accumulation ("sparse" incidence product or "bincount").
-    Stop reasons: "converged" (``stats["criterion"]`` "etol" or "ftol"), "max-steps",
-    "non-finite" (the last finite state is returned). Unknown options raise TypeError.
+    ``options`` (:class:`QuickMinOptions`, defaults the paper's Table 2) with ``overrides``.
+    Converged when every target is reached, at least ``reset_delay`` steps have passed since
+    the last velocity reset, and the relative energy change averaged over ``average`` steps is
+    below ``etol`` (or, if given, the largest free-DOF force is below ``ftol`` kN).
+    ``callback(progress)`` is called every ``callback_every`` steps with a
+    :class:`solvers.dynamics.Progress`. ``initial_displacements`` (2N,) and
+    ``initial_load_factor`` continue from a given state (fixed DOFs are set to zero,
+    prescribed ones to initial_load_factor × target). ``trace_path=True`` records ~50 samples
+    (load factor, imposed magnitude, reaction, strain energy) of the dynamic state along the
+    ramp, plus the final state, in ``result.path``. Stop reasons: "converged"
+    (``stats["criterion"]`` "etol" or "ftol"), "max-steps", "non-finite" (the last finite
+    state is returned). Unknown options raise TypeError.
     """
-    reject_unknown("quickmin", unknown, OPTIONS)
-    mass = problem.mass_mg if mass is None else mass
-    check_positive("quickmin", dt=dt, dmax=dmax, mass=mass, rate=rate, callback_every=callback_every)
-    return run(problem, QuickMin(dt=dt, dmax=dmax, mass=mass), rate=rate, etol=etol, ftol=ftol,
-               average=average, reset_delay=reset_delay, max_steps=max_steps, callback=callback,
-               callback_every=callback_every, trace_path=trace_path,
-               initial_displacements=initial_displacements, initial_load_factor=initial_load_factor,
-               accumulate=accumulate)
+    opts = resolve(QuickMinOptions, "quickmin", options, overrides)
+    mass = problem.mass_mg if opts.mass is None else opts.mass
+    return run(problem, QuickMin(dt=opts.dt, dmax=opts.dmax, mass=mass), opts, callback=callback,
+               trace_path=trace_path, initial_displacements=initial_displacements,
+               initial_load_factor=initial_load_factor)

@@ -35,7 +35,13 @@ class EquilibriumResult:
     reason: str  # "converged", "max-iterations", "min-increment", "non-finite", "max-steps", ...
     residual_norm: float  # max |g − f_ext| over free DOFs, kN
     path: LoadPath | None = None
-    stats: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)  # solver-specific extras, documented by each solver
+    # counters, the same for every solver
+    iterations: int = 0  # Newton iterations, or damped-dynamics steps
+    force_evaluations: int = 0  # evaluations of the internal forces
+    factorisations: int = 0  # numeric factorisations of a tangent (0 for damped dynamics)
+    solves: int = 0  # triangular solves with a factor
+    seconds: float = 0.0  # wall time of the solve
 
     @property
     def success(self) -> bool:
@@ -55,8 +61,11 @@ def reaction_along_imposed(problem: EquilibriumProblem, g: np.ndarray) -> float:
 
 
 def make_result(problem: EquilibriumProblem, u: np.ndarray, converged: bool, reason: str,
-                stats: dict, path: LoadPath | None = None) -> EquilibriumResult:
-    """Evaluate every output field of a solver at the final displacement u (2N,)."""
+                stats: dict, path: LoadPath | None = None, **counters) -> EquilibriumResult:
+    """Evaluate every output field of a solver at the final displacement u (2N,).
+
+    ``counters``: iterations, force_evaluations, factorisations, solves, seconds.
+    """
     state = bond_state(problem, u)
     energies = bond_energies(problem, state)
     tensions = bond_forces(problem, state)
@@ -81,4 +90,5 @@ def make_result(problem: EquilibriumProblem, u: np.ndarray, converged: bool, rea
         residual_norm=float(np.max(np.abs(r[free]))) if len(free) else 0.0,
         path=path,
         stats=dict(stats),
+        **counters,
     )

@@ -1,0 +1,174 @@
+"""The Newton iteration at one load factor: step, line search, convergence test, stall test."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..linalg import dot
+from .events import Failure, IterationRecord, Monitor
+from .linesearch import cap_factor, clip_particles, largest_nodal, line_search
+from .model import Model, Point
+from .options import NewtonOptions
+from .saddle import escape_saddle
+from .tangent import Linearisation
+
+
+@dataclass
+class Counts:
+    """What one solve counts, besides the backend's factorisations and solves."""
+
+    iterations: int = 0
+    increments: int = 0  # converged load increments
+    increment_attempts: int = 0
+    backtracks: int = 0
+    expansions: int = 0  # line searches that extended the Newton step
+    chord_steps: int = 0  # steps with the factor of an earlier iterate
+    saddle_escapes: int = 0
+    stability_checks: int = 0
+    increment_failures: dict = field(default_factory=dict)  # reason -> count of failed increments
+
+    def failed(self, reason: str):
+        self.increment_failures[reason] = self.increment_failures.get(reason, 0) + 1
+
+
+@dataclass(frozen=True)
+class Convergence:
+    """The convergence test at the last point checked."""
+
+    residual_norm: float  # max|r_f|, kN
+    force_scale: float  # kN
+    tolerance: float  # rtol·scale + atol, kN
+    relative_residual: float
+    energy_decrement: float  # energy the last step left to gain, kN·mm
+    criterion: str  # "relative-residual" or "absolute-residual": which term of the tolerance governs
+
+
+@dataclass
+class Context:
+    """The pieces every iteration of one solve shares."""
+
+    model: Model
+    lin: Linearisation
+    monitor: Monitor
+    options: NewtonOptions
+    atol: float  # kN
+    max_step: float  # mm
+    counts: Counts = field(default_factory=Counts)
+    convergence: Convergence | None = None
+
+
+def check_convergence(ctx: Context, point: Point, decrement: float) -> tuple[float, float, float]:
+    """(max|r_f|, force scale, tolerance) at ``point``; kept in ``ctx.convergence``."""
+    model = ctx.model
+    r = model.residual(point)
+    rnorm = float(np.max(np.abs(r[model.free])))
+    scale = model.force_scale(point)
+    relative_part = ctx.options.rtol * scale
+    tol = relative_part + ctx.atol
+    ctx.convergence = Convergence(
+        residual_norm=rnorm, force_scale=scale, tolerance=tol, energy_decrement=decrement,
+        relative_residual=rnorm / scale if scale > 0 else (0.0 if rnorm == 0 else np.inf),
+        criterion="relative-residual" if relative_part >= ctx.atol else "absolute-residual")
+    return rnorm, scale, tol
+
+
+def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
+    """At most ``budget`` Newton iterations at load factor ``lam`` from ``point``:
+    (converged point, iterations) or Failure.
+
+    Converged when max|r_f| ≤ rtol·scale + atol and the energy the last step left to gain,
+    ½ r·K⁻¹r·(1 − α)², is ≤ etol × the energy scale. After a step that cut the residual below
+    ``reuse_below`` × its previous value the next reuses the factor (a chord step).
+    """
+    model, lin, opts, counts = ctx.model, ctx.lin, ctx.options, ctx.counts
+    free = model.free
+    remaining = None  # energy the last step left to gain (None: no step yet)
+    history = []  # relative residual after each iteration, for the stall test
+    energies = []  # ... and Π
+    window = int(opts.stall_iterations)
+    reuses, contraction, escapes = 0, np.inf, 0
+    for iteration in range(budget + 1):
+        rnorm, scale, tol = check_convergence(ctx, point, remaining or 0.0)
+        if not np.isfinite(rnorm):
+            raise Failure("non-finite", "the residual is not finite")
+        if rnorm <= tol and (remaining is None or remaining <= opts.etol * point.energy_scale):
+            if escapes >= opts.escape_saddles or lin.kind == "true":
+                return point, iteration
+            escaped = escape_saddle(ctx, point, opts.etol * point.energy_scale)
+            if escaped is None:
+                return point, iteration
+            point, remaining, escapes, contraction = escaped, None, escapes + 1, np.inf
+            history.clear()
+            energies.clear()
+            continue
+        if iteration == budget:
+            break
+        if counts.iterations >= opts.max_iterations:
+            raise Failure("max-iterations", f"{opts.max_iterations} iterations in total")
+        counts.iterations += 1
+        asm0, fac0, sol0 = model.seconds_assembly, lin.seconds_factorisation, lin.seconds_solve
+        chord = lin.reusable and reuses < opts.max_reuse and iteration > 0 and contraction <= opts.reuse_below
+        if chord:  # a solve with the factor of an earlier iterate (Shamanskii / chord step)
+            kind = "chord"
+            reuses += 1
+        else:
+            kind = lin.factor(point)
+            reuses = 0
+        r_f = point.residual[free]
+        p_f = -lin.solve(r_f)
+        slope = dot(r_f, p_f)
+        if not np.all(np.isfinite(p_f)) or not slope < 0:
+            if chord:
+                lin.invalidate()
+                contraction = np.inf
+                continue
+            raise Failure("singular-tangent", "the Newton step is not a descent direction")
+        step = np.zeros(model.problem.n_dofs)
+        step[free] = p_f
+        cap = cap_factor(step, ctx.max_step)
+        predicted = -cap * slope * (1.0 - 0.5 * cap)  # decrease of the quadratic model at α = 1
+        if cap < 1.0 and opts.clip_particles:
+            clipped = clip_particles(step, ctx.max_step)
+            clipped_slope = dot(r_f, clipped[free])
+            if clipped_slope < 0:
+                step, slope, cap, predicted = clipped, clipped_slope, 1.0, 0.0
+        # extend only true-tangent steps: with a projected tangent a bigger gain than predicted means
+        # negative curvature, and running along it would buckle the structure, not walk down a stiffening
+        longest = ctx.max_step / max(largest_nodal(step), 1e-300) if cap == 1.0 and lin.tau_used == 0.0 else 1.0
+        trial, alpha, backtracks = line_search(model, point, cap * step, cap * slope, opts, predicted,
+                                               min(opts.max_expansion, longest))
+        counts.backtracks += backtracks
+        if trial is None and chord:
+            lin.invalidate()
+            contraction = np.inf
+            continue
+        if trial is None:
+            raise Failure("line-search-failed", f"no sufficient decrease after {backtracks} backtracks")
+        counts.chord_steps += chord
+        counts.expansions += alpha > 1.0
+        if alpha * cap < opts.raise_projection_below and not chord:
+            lin.raise_projection()
+        remaining = -0.5 * slope * max(0.0, 1.0 - alpha * cap) ** 2
+        taken = trial.u - point.u
+        point = trial
+        r = model.residual(point)
+        rnorm_new = float(np.max(np.abs(r[free])))
+        scale_new = model.force_scale(point)
+        record = IterationRecord(
+            increment=attempt, iteration=iteration + 1, load_factor=lam,
+            relative_residual=rnorm_new / scale_new if scale_new > 0 else np.inf, residual_norm=rnorm_new,
+            step_norm=largest_nodal(taken), line_search=alpha, tangent=kind, projection=lin.tau_used,
+            energy=point.energy, backtracks=backtracks, ms_assembly=1e3 * (model.seconds_assembly - asm0),
+            ms_factorisation=1e3 * (lin.seconds_factorisation - fac0), ms_solve=1e3 * (lin.seconds_solve - sol0))
+        if ctx.monitor.record(record):
+            raise Failure("callback", "the callback asked to stop")
+        previous = history[-1] if history else (rnorm / scale if scale > 0 else np.inf)
+        contraction = record.relative_residual / previous if previous > 0 else np.inf
+        history.append(record.relative_residual)
+        energies.append(point.energy)
+        if (window and len(history) > window and min(history[-window:]) > 0.9 * history[-window - 1]
+                and energies[-window - 1] - energies[-1] < opts.stall_energy * point.energy_scale):
+            raise Failure("stalled", f"in {window} iterations the residual did not drop 10 % nor the energy "
+                                     f"{opts.stall_energy:g} of its scale")
+    raise Failure("max-increment-iterations", f"no convergence in {budget} iterations")

@@ -1,0 +1,54 @@
+"""Newton's options: one frozen dataclass, the only place a default lives."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..options import (require, require_bool, require_count, require_fraction, require_optional_positive,
+                       require_positive)
+
+FALLBACKS = ("fire", None)
+
+
+@dataclass(frozen=True)
+class NewtonOptions:
+    """Settings of :func:`solvers.newton.solve` (units: kN, mm; fractions are dimensionless)."""
+
+    rtol: float = 1e-10  # residual tolerance relative to the force scale
+    atol: float | None = None  # absolute residual floor, kN (None: solvers.newton.default_atol)
+    etol: float = 1e-8  # energy the last step left to gain, relative to the energy scale
+    max_iterations: int = 500  # Newton iterations in total, over all increments
+    warm_iterations: int = 60  # a warm start that has not converged in this many iterations restarts cold
+    max_increment_iterations: int = 150  # Newton iterations per increment before it is cut
+    stall_iterations: int = 0  # > 0: cut an increment whose residual has not dropped 10 % in this many ...
+    stall_energy: float = 1e-3  # ... while Π dropped less than this fraction of the energy scale
+    linear_solver: object = "cholmod"  # "cholmod", "superlu" or a backend object (solvers.linalg)
+    initial_increment: float = 1.0  # first load increment Δλ
+    min_increment: float = 1e-3  # stop with "min-increment" below this Δλ
+    max_increment: float = 1.0
+    grow: float = 2.0  # Δλ ← grow·Δλ after an easy increment ...
+    easy_iterations: int = 4  # ... one that converged in at most this many iterations
+    adaptive_increments: bool = True  # False: a failed increment ends the solve with its own reason
+    clip_particles: bool = True  # cap each particle's step separately (False: scale the whole step)
+    max_step_mm: float | None = None  # largest nodal step per iteration (None: half the shortest bond)
+    armijo: float = 1e-4  # sufficient-decrease constant of the line search
+    max_backtracks: int = 40
+    reuse_below: float = 0.1  # chord step (reuse the factor) after a step that cut the residual below this
+    max_reuse: int = 4  # ... at most this many times in a row
+    escape_saddles: int = 0  # > 0: leave a converged saddle along negative curvature, at most this often
+    initial_projection: float = 1.0  # τ of the first indefinite tangent of a cold solve (warm starts: 0)
+    raise_projection_below: float = 0.25  # a step cut below this fraction raises τ for the next iteration
+    expand_ratio: float = 1.2  # extend a full step that gains this many times the quadratic prediction
+    max_expansion: float = 16.0  # ... up to this multiple of the Newton step
+    fallback: str | None = "fire"  # on giving up: FIRE from the last converged state, then a Newton polish
+
+    def __post_init__(self):
+        require_positive(self, "rtol", "etol", "min_increment", "max_increment", "initial_increment", "grow",
+                         "armijo", "reuse_below", "expand_ratio", "max_expansion")
+        require_count(self, "max_iterations", "warm_iterations", "max_increment_iterations", "easy_iterations",
+                      "max_backtracks", "max_reuse")
+        require_count(self, "stall_iterations", "escape_saddles", minimum=0)
+        require_optional_positive(self, "atol", "max_step_mm")
+        require_fraction(self, "initial_projection", "raise_projection_below", "stall_energy")
+        require_bool(self, "adaptive_increments", "clip_particles")
+        require(self, "min_increment", self.min_increment <= self.max_increment, "must be <= max_increment")
+        require(self, "fallback", self.fallback in FALLBACKS, "is unknown; allowed: 'fire' or None")

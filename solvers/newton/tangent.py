@@ -1,0 +1,146 @@
+"""The tangent Newton steps with, and the projection policy that keeps it positive definite.
+
+In compression with geometric nonlinearity the transverse term F/L < 0 can make the true
+tangent indefinite. Then the negative parts of every bond block's k and F/L are scaled by
+1 − τ (τ = 1: fully projected, k ≥ 0 and F/L ≥ 0), τ raised 0 → 0.01 → 0.1 → 1 until the
+tangent factors, and relaxed by 4× after each first-try success (below 1e-3: the true
+tangent, for quadratic convergence). The least modification that factors converges much
+faster than a full projection (benchmarks/README.md). A tangent that does not factor even at
+τ = 1 (a mechanism) gets a small diagonal shift.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..linalg import NotPositiveDefinite, describe_dof
+from .events import Failure, Monitor, dof_text
+from .model import Model, Point
+
+TAU_FIRST, TAU_MIN = 1e-2, 1e-3  # first partial projection after a failure; below this, true tangent
+
+
+class Linearisation:
+    """Assembles and factors a positive-definite tangent (true, partially/fully projected, shifted)."""
+
+    def __init__(self, model: Model, backend, monitor: Monitor):
+        self.model = model
+        self.backend = backend
+        self.monitor = monitor
+        self.seconds_factorisation = 0.0
+        self.seconds_solve = 0.0
+        self.tau = 0.0  # projection to start the next factorisation with
+        self.modified_steps = 0  # factorisations with τ > 0 ...
+        self.projected_steps = 0  # ... of which τ = 1
+        self.shifted_steps = 0
+        self.failed_true = 0
+        self.last_failed_dof = None
+        self.factor_at = None  # point whose tangent is factored (None: no valid factor)
+        self.factor_coefficients = None  # its bond blocks, for K·v products
+        self.kind, self.tau_used = "true", 0.0
+        self.indefinite = False
+
+    def _factorize(self, matrix, shift=0.0):
+        t0 = time.perf_counter()
+        try:
+            self.backend.factorize(matrix, shift)
+        finally:
+            self.seconds_factorisation += time.perf_counter() - t0
+
+    def factor(self, point: Point, allow_shift: bool = True) -> str:
+        """Factor the least-projected tangent at ``point`` that is positive definite; its kind."""
+        model = self.model
+        self.factor_at = None
+        tau = self.tau
+        failed = False
+        while True:
+            matrix, coefficients, indefinite = model.tangent(point, tau)
+            try:
+                self._factorize(matrix)
+            except NotPositiveDefinite as error:
+                failed = True
+                self.last_failed_dof = describe_dof(model.free, error.column)
+                if tau == 0.0:
+                    self.failed_true += 1
+                if not indefinite or tau >= 1.0:
+                    self.monitor.note(f"tangent (tau = {tau:g}) not positive definite: "
+                                      f"{dof_text(self.last_failed_dof)} has no stiffness; shifting")
+                    break
+                self.monitor.note(f"tangent (tau = {tau:g}) not positive definite: "
+                                  f"{dof_text(self.last_failed_dof)} lost its stiffness")
+                tau = TAU_FIRST if tau == 0.0 else min(1.0, 10.0 * tau)
+                continue
+            self.indefinite = indefinite
+            if indefinite:  # relax towards the true tangent, but not straight back to a level that just failed
+                self.tau = tau if failed else (0.25 * tau if 0.25 * tau >= TAU_MIN else 0.0)
+            else:
+                tau = 0.0  # nothing to project; keep self.tau for the next indefinite tangent
+            kind = "true" if tau == 0.0 else ("projected" if tau >= 1.0 else "partial")
+            self.modified_steps += tau > 0.0
+            self.projected_steps += tau >= 1.0
+            return self._hold(point, kind, tau, coefficients)
+        if not allow_shift:
+            raise Failure("singular-tangent", f"the tangent is not positive definite: "
+                                              f"{dof_text(self.last_failed_dof)} has no stiffness")
+        return self._factor_shifted(point, matrix, coefficients, tau)
+
+    def _factor_shifted(self, point: Point, matrix, coefficients, tau: float) -> str:
+        """A mechanism (particles without stiffness, e.g. void on a plateau): add a small diagonal shift."""
+        model = self.model
+        diagonal = matrix.data[model.assembler.pattern(model.triangle)[3]]
+        base = float(np.mean(np.abs(diagonal))) if len(diagonal) else 1.0
+        base = base if base > 0 and np.isfinite(base) else 1.0
+        for exponent in (-10, -8, -6, -4, -2):
+            try:
+                self._factorize(matrix, shift=base * 10.0**exponent)
+            except NotPositiveDefinite as error:
+                self.last_failed_dof = describe_dof(model.free, error.column)
+                continue
+            self.shifted_steps += 1
+            self.tau = 1.0
+            return self._hold(point, "shifted", tau, coefficients)
+        raise Failure("singular-tangent", f"no positive-definite tangent: {dof_text(self.last_failed_dof)} "
+                                          f"has no stiffness")
+
+    def factor_true(self, point: Point) -> tuple[bool, tuple]:
+        """(is the true tangent at ``point`` positive definite?, its bond blocks).
+
+        Factors it only when some bond block is indefinite; a successful factor is held for
+        the next step. A failure records the DOF where it broke in ``last_failed_dof``.
+        """
+        matrix, true_coefficients, indefinite = self.model.tangent(point, 0.0)
+        if not indefinite:
+            return True, true_coefficients
+        try:
+            self._factorize(matrix)
+        except NotPositiveDefinite as error:
+            self.last_failed_dof = describe_dof(self.model.free, error.column)
+            return False, true_coefficients
+        self._hold(point, "true", 0.0, true_coefficients)
+        return True, true_coefficients
+
+    def raise_projection(self):
+        """The last step had to be cut hard: project more at the next factorisation."""
+        if self.indefinite:
+            self.tau = max(self.tau, TAU_FIRST if self.tau_used == 0.0 else min(1.0, 10.0 * self.tau_used))
+
+    @property
+    def reusable(self) -> bool:
+        """A factorisation is held that a chord step may use."""
+        return self.factor_at is not None
+
+    def invalidate(self):
+        self.factor_at = None
+
+    def _hold(self, point, kind, tau, coefficients):
+        self.factor_at, self.factor_coefficients = point, coefficients
+        self.kind, self.tau_used = kind, tau
+        return kind
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        t0 = time.perf_counter()
+        try:
+            return self.backend.solve(rhs)
+        finally:
+            self.seconds_solve += time.perf_counter() - t0

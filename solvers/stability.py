@@ -1,0 +1,299 @@
+"""Stability certificate of an equilibrium state: the inertia of the true tangent there.
+
+At a converged displacement u the state is a stable minimum of Π when the true tangent
+K = ∂²Π/∂u_f² on the free DOFs (every bond block unprojected, F/L < 0 included) has no
+negative eigenvalue. :func:`certify` counts the eigenvalues below −tol and estimates the
+smallest one with its mode:
+
+1. assemble K at u (the workspace's pattern, a matrix of its own so Newton's is untouched);
+2. tol = ``relative_tolerance`` × max_i K_ii (kN/mm);
+3. supernodal LLᵀ of K + tol·I: it exists exactly when no eigenvalue is below −tol
+   (method "cholesky-shift", the cheap common case);
+4. otherwise a simplicial LDLᵀ of K + tol·I, without pivoting: by Sylvester's law of inertia
+   the number of negative pivots in D is the number of eigenvalues of K below −tol
+   (method "ldlt"; CHOLMOD's LDLᵀ accepts indefinite matrices, it only stops on an exactly
+   zero pivot, then the shift is nudged);
+5. the smallest eigenvalue and its eigenvector: dense ``eigh`` up to :data:`DENSE_LIMIT`
+   free DOFs, else Lanczos (ARPACK) in shift-invert mode about −c with a supernodal factor of
+   the positive-definite K + c·I (c = tol for a stable state; for an unstable one c is
+   bracketed by bisection on whether K + c·I factors, to within a factor of 4 above |λ_min|),
+   returned as the Rayleigh quotient of the Ritz vector.
+
+Why the tolerance is relative to the largest diagonal entry: void regions (χ = 1e-3, so
+κ = 1e-12 between void particles and 1e-6 between void and solid) and weak bonds on their
+force plateau (k = k0 sech²(aδ) ≈ 0) give K eigenvalues from ~1e-13 kN/mm up, a pivot
+ratio of ~1e-13: ill-conditioned, not indefinite, and CHOLMOD's round-off
+(~eps·max K_ii ≈ 1e-13 kN/mm) can make an unshifted LLᵀ fail there. Even where such a
+region has a genuinely negative curvature (void particles pressed by bonds on the
+compressive plateau, |κF/L| ≤ χ_min²·F_plateau/L ≈ 2.5e-7 kN/mm per bond) the instability is
+of no consequence. The default tolerance, 1e-8 × max K_ii (≈ 3e-6 kN/mm on the paper's
+scenes: 2·10⁷ × the round-off, 10 × the largest void-bond curvature), separates both from
+a real instability of the solid: a compressed strut past its Euler load or a limit point,
+whose negative eigenvalue is of the order of κ·F/L of solid bonds (≈ 1e-3 to 1e-1 kN/mm),
+or grey material down to χ ≈ 0.06. It is blind only to states within ~1e-8 (relative) of
+a critical point, which path-following locates by bisection anyway.
+
+The backends are the workspace's, under names of their own ("cholmod-certificate",
+"cholmod-certificate-ldlt"), so their symbolic analyses are reused from call to call and
+Newton's own factor ("cholmod") is never refactored here.
+"""
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .assembly import Workspace, block_coefficients
+from .bonds import bond_forces, bond_state
+from .linalg import Cholmod, NotPositiveDefinite
+from .problem import EquilibriumProblem
+
+DEFAULT_RELATIVE_TOLERANCE = 1e-8  # × the largest diagonal entry of the true tangent
+DENSE_LIMIT = 400  # free DOFs up to which the smallest eigenpair comes from a dense eigh
+LLT_BACKEND = "cholmod-certificate"
+LDLT_BACKEND = "cholmod-certificate-ldlt"
+KRYLOV_STEPS = 30  # solves of the smallest-eigenpair estimate above DENSE_LIMIT
+_BRACKET_RATIO = 4.0  # an unstable state's shift c is bracketed to |λ_min| < c ≤ 4·(bracket's lower end)
+
+
+@dataclass(frozen=True)
+class StabilityCertificate:
+    """Inertia of the true tangent at one state, and its smallest eigenpair.
+
+    ``stable``: True when no eigenvalue is below −``tolerance``, False when at least one is,
+    None when not checked. ``negative_eigenvalues``: how many are below −``tolerance``
+    (Sylvester's count of K + tolerance·I). ``min_eigenvalue`` (kN/mm) and ``mode`` ((2N,),
+    zero on constrained DOFs, largest nodal displacement 1, its largest entry positive):
+    the smallest eigenpair, None when not estimated. ``method``: "cholesky-shift" (the
+    shifted LLᵀ existed), "ldlt" (negative pivots counted), "no-free-dofs", "non-finite"
+    (the tangent has NaN/inf entries: not checked), "not-checked".
+    """
+
+    stable: bool | None
+    negative_eigenvalues: int | None
+    min_eigenvalue: float | None
+    mode: np.ndarray | None
+    tolerance: float
+    method: str
+    seconds: float = 0.0
+
+    def to_dict(self) -> dict:
+        """JSON-friendly fields (plain Python numbers, no mode array)."""
+        return {
+            "stable": self.stable,
+            "negative_eigenvalues": self.negative_eigenvalues,
+            "min_eigenvalue": None if self.min_eigenvalue is None else float(self.min_eigenvalue),
+            "tolerance": float(self.tolerance),
+            "method": self.method,
+            "seconds": float(self.seconds),
+        }
+
+
+NOT_CHECKED = StabilityCertificate(stable=None, negative_eigenvalues=None, min_eigenvalue=None, mode=None,
+                                   tolerance=0.0, method="not-checked")
+
+
+class _LDLt:
+    """CHOLMOD simplicial LDLᵀ without pivoting, symbolic analysis once per pattern: the pivots D."""
+
+    name = "cholmod-ldlt"
+    triangle = "lower"
+
+    def __init__(self):
+        from sksparse import cholmod
+
+        self._cholmod = cholmod
+        self._factor = None
+        self._pattern = None
+        self.factorisations = 0
+        self.analyses = 0
+
+    def pivots(self, matrix: sp.csc_matrix, shift: float) -> np.ndarray:
+        """D of the LDLᵀ of matrix + shift·I; NotPositiveDefinite only on an exactly zero pivot."""
+        cholmod = self._cholmod
+        same = self._pattern is not None and (
+            (matrix.indptr is self._pattern[0] and matrix.indices is self._pattern[1])
+            or (np.array_equal(matrix.indptr, self._pattern[0]) and np.array_equal(matrix.indices, self._pattern[1])))
+        if not same:
+            self._factor = cholmod.analyze(matrix, mode="simplicial")
+            self._pattern = (matrix.indptr, matrix.indices)
+            self.analyses += 1
+        self.factorisations += 1
+        try:
+            self._factor.cholesky_inplace(matrix, beta=shift)
+        except cholmod.CholmodNotPositiveDefiniteError:
+            raise NotPositiveDefinite("CHOLMOD LDLt: zero pivot") from None
+        return self._factor.D()
+
+
+def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace | None = None,
+            estimate_eigenvalue: bool = True,
+            relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE) -> StabilityCertificate:
+    """Stability certificate of displacement state ``u`` ((2N,) or (N, 2), mm) of ``problem``.
+
+    ``workspace`` (of the problem's pattern) keeps the certificate's factorisations' symbolic
+    analyses between calls; ``estimate_eigenvalue=False`` gives the inertia only (one
+    factorisation when stable). See the module docstring for the method and the tolerance.
+    """
+    t0 = time.perf_counter()
+    u = np.asarray(u, dtype=float).ravel()
+    if u.shape != (problem.n_dofs,):
+        raise ValueError(f"u has {u.size} entries; the problem has {problem.n_dofs} DOFs")
+    if not relative_tolerance > 0:
+        raise ValueError(f"relative_tolerance = {relative_tolerance!r} must be > 0")
+    free = problem.free_dofs
+    n = len(free)
+    if n == 0:
+        return StabilityCertificate(True, 0, None, None, 0.0, "no-free-dofs", time.perf_counter() - t0)
+    if workspace is None:
+        workspace = Workspace(problem)
+    else:
+        workspace.check(problem)
+
+    state = bond_state(problem, u)
+    coefficients = block_coefficients(problem, state, bond_forces(problem, state), projected=False)
+    matrix, diagonal = _lower_tangent(workspace, problem, coefficients)
+    if not np.all(np.isfinite(matrix.data)):
+        return StabilityCertificate(None, None, None, None, 0.0, "non-finite", time.perf_counter() - t0)
+    scale = float(np.max(np.abs(diagonal)))
+    tolerance = relative_tolerance * scale if scale > 0 else float(np.finfo(float).tiny)
+
+    llt = workspace.backend(LLT_BACKEND, lambda name: Cholmod(mode="supernodal"))
+    try:
+        llt.factorize(matrix, shift=tolerance)
+        negatives, method = 0, "cholesky-shift"
+    except NotPositiveDefinite:
+        negatives, method = _count_negative_pivots(workspace, matrix, tolerance), "ldlt"
+
+    value = mode = None
+    if estimate_eigenvalue:
+        value, vector = _smallest_eigenpair(problem, matrix, llt, tolerance,
+                                            negatives, scale)
+        if vector is not None:
+            mode = np.zeros(problem.n_dofs)
+            mode[free] = vector
+            mode = _normalised_mode(mode)
+    return StabilityCertificate(negatives == 0, int(negatives), value, mode, float(tolerance), method,
+                                time.perf_counter() - t0)
+
+
+# --- pieces ----------------------------------------------------------------------------------
+
+def _lower_tangent(workspace: Workspace, problem: EquilibriumProblem, coefficients):
+    """(lower-triangle CSC of the true tangent, its diagonal), a matrix object of its own."""
+    indptr, indices, scatter, diagonal_slots = workspace.assembler.pattern("lower")
+    a, b, c = coefficients
+    data = scatter @ np.concatenate([a, b, c, [float(problem.grounding_stiffness)]])
+    n = workspace.assembler.n_free
+    matrix = sp.csc_matrix((data, indices, indptr), shape=(n, n), copy=False)
+    matrix.has_sorted_indices = True
+    return matrix, data[diagonal_slots]
+
+
+def _count_negative_pivots(workspace: Workspace, matrix: sp.csc_matrix, tolerance: float) -> int:
+    ldlt = workspace.backend(LDLT_BACKEND, lambda name: _LDLt())
+    shift = tolerance
+    for _ in range(4):  # an exactly zero pivot at this shift: nudge it
+        try:
+            return int(np.count_nonzero(ldlt.pivots(matrix, shift) < 0))
+        except NotPositiveDefinite:
+            shift *= 1.0 + 1e-6
+    raise NotPositiveDefinite("CHOLMOD LDLt: zero pivots at every nudged shift")
+
+
+def _smallest_eigenpair(problem, matrix, llt, tolerance, negatives, scale):
+    """(λ_min, its eigenvector on the free DOFs) of the true tangent, (None, None) if not found."""
+    n = matrix.shape[0]
+    if n <= DENSE_LIMIT:
+        import scipy.linalg
+
+        lower = matrix.toarray()
+        dense = lower + np.tril(lower, -1).T
+        values, vectors = scipy.linalg.eigh(dense, subset_by_index=[0, 0])
+        return float(values[0]), vectors[:, 0]
+    if negatives == 0 and llt.ready:
+        shift = tolerance  # K + tol·I is factored already
+    else:
+        shift = _bracket_shift(llt, matrix, tolerance, scale)
+        if shift is None:
+            return None, None
+    return _shift_invert(problem, matrix, llt, shift, n)
+
+
+def _bracket_shift(llt, matrix, lower: float, scale: float):
+    """A shift c with K + c·I factored and |λ_min| < c ≤ 4·lower' (bisection in log c).
+
+    ``lower`` is a shift at which the factorisation failed. Upper start: the Gershgorin bound
+    (largest absolute row sum of K) makes K + c·I positive definite.
+    """
+    full = matrix + sp.tril(matrix, -1).T
+    gershgorin = float(np.max(np.asarray(abs(full).sum(axis=1)).ravel()))
+    upper = 1.01 * max(gershgorin, scale) + lower
+    while upper > _BRACKET_RATIO * lower:
+        middle = np.sqrt(lower * upper)
+        try:
+            llt.factorize(matrix, shift=middle)
+        except NotPositiveDefinite:
+            lower = middle
+        else:
+            upper = middle
+    try:
+        llt.factorize(matrix, shift=upper)
+    except NotPositiveDefinite:  # round-off at the Gershgorin end: give up the estimate
+        return None
+    return upper
+
+
+def _shift_invert(problem, matrix, llt, shift, n, steps=KRYLOV_STEPS):
+    """Smallest Ritz pair of K on the Krylov space of (K + c·I)⁻¹ (shift-invert Lanczos).
+
+    Full reorthogonalisation, a fixed number of solves, no convergence test: the Ritz value
+    is a Rayleigh quotient of K, so an upper bound of λ_min, converged where λ_min stands
+    apart from the rest of the spectrum on the scale of c (an instability, a solid stable
+    structure) and within about c of it inside a cluster at the bottom of the spectrum (void).
+    Products and projections use einsum and CHOLMOD, not numpy's BLAS (its threads fight
+    CHOLMOD's).
+    """
+    import scipy.linalg
+
+    diagonal = matrix.diagonal()
+    upper = matrix.T.tocsr()  # the strictly upper part's products through the transposed lower triangle
+
+    def product(x):
+        return matrix @ x + upper @ x - diagonal * x
+
+    steps = min(steps, n)
+    basis = np.empty((steps, n))
+    x = 1.0 + 0.1 * np.random.default_rng(0).standard_normal(n)
+    size = 0
+    for k in range(steps):
+        if k:
+            x = llt.solve(basis[k - 1])
+        before = float(np.sqrt(np.einsum("i,i->", x, x)))
+        for _ in range(2):  # classical Gram–Schmidt, twice
+            x = x - np.einsum("k,kn->n", np.einsum("kn,n->k", basis[:k], x), basis[:k])
+        norm = float(np.sqrt(np.einsum("i,i->", x, x)))
+        if not (norm > 1e-10 * before and np.isfinite(norm)):
+            break  # an invariant subspace: the Krylov space is complete
+        basis[k] = x / norm
+        size = k + 1
+    basis = basis[:size]
+    images = np.stack([product(v) for v in basis])
+    projected = np.einsum("kn,ln->kl", basis, images)
+    values, vectors = scipy.linalg.eigh(0.5 * (projected + projected.T))
+    vector = np.einsum("k,kn->n", vectors[:, 0], basis)
+    return float(values[0]), vector
+
+
+def _normalised_mode(mode: np.ndarray) -> np.ndarray:
+    nodal = np.hypot(mode[0::2], mode[1::2])
+    largest = float(np.max(nodal))
+    if not largest > 0:
+        return mode
+    mode = mode / largest
+    if mode[int(np.argmax(np.abs(mode)))] < 0:
+        mode = -mode
+    return mode
