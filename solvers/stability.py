@@ -1,41 +1,54 @@
 """Stability certificate of an equilibrium state: the inertia of the true tangent there.
 
-At a converged displacement u the state is a stable minimum of Π when the true tangent
-K = ∂²Π/∂u_f² on the free DOFs (every bond block unprojected, F/L < 0 included) has no
-negative eigenvalue. :func:`certify` counts the eigenvalues below −tol and estimates the
-smallest one with its mode:
+A state u is a stable minimum of Π when the true tangent K = ∂²Π/∂u_f² on the free DOFs
+(every bond block unprojected, F/L < 0 included, grounding springs included) has no negative
+eigenvalue. :func:`certify` counts the eigenvalues below −tol and estimates the smallest one
+with its mode:
 
-1. assemble K at u (the workspace's pattern, a matrix of its own so Newton's is untouched);
+1. assemble K at u on the workspace's pattern, into a matrix object of its own;
 2. tol = ``relative_tolerance`` × max_i K_ii (kN/mm);
-3. supernodal LLᵀ of K + tol·I: it exists exactly when no eigenvalue is below −tol
-   (method "cholesky-shift", the cheap common case);
-4. otherwise a simplicial LDLᵀ of K + tol·I, without pivoting: by Sylvester's law of inertia
-   the number of negative pivots in D is the number of eigenvalues of K below −tol
-   (method "ldlt"; CHOLMOD's LDLᵀ accepts indefinite matrices, it only stops on an exactly
-   zero pivot, then the shift is nudged);
-5. the smallest eigenvalue and its eigenvector: dense ``eigh`` up to :data:`DENSE_LIMIT`
-   free DOFs, else Lanczos (ARPACK) in shift-invert mode about −c with a supernodal factor of
-   the positive-definite K + c·I (c = tol for a stable state; for an unstable one c is
-   bracketed by bisection on whether K + c·I factors, to within a factor of 4 above |λ_min|),
-   returned as the Rayleigh quotient of the Ritz vector.
+3. supernodal LLᵀ of K + tol·I: it exists exactly when no eigenvalue is below −tol (method
+   "cholesky-shift", the common case, about the cost of one Newton factorisation);
+4. otherwise a simplicial LDLᵀ of K + tol·I without pivoting: by Sylvester's law of inertia
+   the number of negative pivots of D is the number of eigenvalues of K below −tol (method
+   "ldlt"; CHOLMOD's simplicial LDLᵀ accepts indefinite matrices and only stops on an exactly
+   zero pivot, when the shift is nudged);
+5. the smallest eigenpair: dense ``eigh`` up to :data:`DENSE_LIMIT` free DOFs; above it, the
+   smallest Ritz pair of K on a :data:`KRYLOV_STEPS`-dimensional Krylov space of (K + c·I)⁻¹
+   (shift-invert Lanczos with full reorthogonalisation), using a supernodal factor of the
+   positive-definite K + c·I: c = tol for a stable state (that factor exists already); for an
+   unstable one c is bracketed by bisection on whether K + c·I factors, to |λ_min| < c ≤
+   4 × a shift that failed. The value is a Rayleigh quotient, so an upper bound of λ_min:
+   converged (to ~1e-10 relative in the measurements) when λ_min stands apart on the scale of
+   c, as a real instability or a stable solid structure does; inside the cluster of void
+   eigenvalues at the bottom of a stable void-heavy spectrum it is only within about tol of
+   λ_min, and its mode is a mixture of void-particle motions.
 
-Why the tolerance is relative to the largest diagonal entry: void regions (χ = 1e-3, so
-κ = 1e-12 between void particles and 1e-6 between void and solid) and weak bonds on their
-force plateau (k = k0 sech²(aδ) ≈ 0) give K eigenvalues from ~1e-13 kN/mm up, a pivot
-ratio of ~1e-13: ill-conditioned, not indefinite, and CHOLMOD's round-off
-(~eps·max K_ii ≈ 1e-13 kN/mm) can make an unshifted LLᵀ fail there. Even where such a
-region has a genuinely negative curvature (void particles pressed by bonds on the
-compressive plateau, |κF/L| ≤ χ_min²·F_plateau/L ≈ 2.5e-7 kN/mm per bond) the instability is
-of no consequence. The default tolerance, 1e-8 × max K_ii (≈ 3e-6 kN/mm on the paper's
-scenes: 2·10⁷ × the round-off, 10 × the largest void-bond curvature), separates both from
-a real instability of the solid: a compressed strut past its Euler load or a limit point,
-whose negative eigenvalue is of the order of κ·F/L of solid bonds (≈ 1e-3 to 1e-1 kN/mm),
-or grey material down to χ ≈ 0.06. It is blind only to states within ~1e-8 (relative) of
-a critical point, which path-following locates by bisection anyway.
+The tolerance. Void (χ = 1e-3: κ = 1e-12 between void particles, 1e-6 between void and
+solid) and weak bonds on their force plateau (k = k0 sech²(aδ) ≈ 0) put thousands of
+eigenvalues near zero: on the main job's final design (5292 free DOFs, weak, u = 0.4 mm),
+max K_ii ≈ 300 kN/mm, λ_max ≈ 572, λ_min = 3.1e-13 (dense eigh), ~1700 eigenvalues below
+3e-10 and ~3100 below 3e-8, and the pivots of an unshifted LDLᵀ span |D|min/|D|max =
+5.7e-14 to 1.6e-13 for its Newton states (one increment; increments of 0.1, 0.05, and every
+state of the 0.05 path), none of them negative. That is at CHOLMOD's round-off
+(eps × max K_ii ≈ 7e-14 kN/mm): an unshifted LLᵀ may fail there, which is not a verdict.
+Void regions can also carry genuinely negative curvature of no consequence: on 30 × 12
+versions of the same case, the optimiser's designs have up to ~100 eigenvalues between
+−5e-11 kN/mm and 0 (dense, reproducible, ≈ −2e-13 × max K_ii), and a void particle pressed
+by bonds on the compressive plateau is bounded by χ_min²·F_plateau/L ≈ 2.5e-7 kN/mm per bond
+(≲ 1e-9 × max K_ii). A real instability of solid or grey material is of the order of κF/L of
+its bonds: 1e-3 to 1e-1 kN/mm for solid (a strut past its Euler load, the von Mises truss
+between its limit points, the main job's design under a uniform 0.05 % and 0.3 % compression:
+λ_min = −1.4e-3 and −3.1e-2 kN/mm), 2.5e-5 kN/mm for χ = 0.1 on the plateau. The default, 1e-8 × max K_ii
+(≈ 3e-6 kN/mm on the paper's scenes), sits between: 4·10⁷ × the round-off, 10⁵ × the void
+negatives measured, ≳ 4 × the void-bond bound, and below grey material down to χ ≈ 0.06. It
+is blind only to states within ~1e-8 (relative) of a critical point, which path-following
+locates by bisection anyway. The tolerance scales with the design: a uniform grey start
+(χ = 0.25) has max K_ii ≈ 1 kN/mm, so tol ≈ 1e-8 kN/mm.
 
-The backends are the workspace's, under names of their own ("cholmod-certificate",
-"cholmod-certificate-ldlt"), so their symbolic analyses are reused from call to call and
-Newton's own factor ("cholmod") is never refactored here.
+The factorisations use the workspace's backends under names of their own (:data:`LLT_BACKEND`,
+:data:`LDLT_BACKEND`), so their symbolic analyses are reused from call to call and Newton's
+own factor is never touched.
 """
 from __future__ import annotations
 
@@ -55,7 +68,7 @@ DEFAULT_RELATIVE_TOLERANCE = 1e-8  # × the largest diagonal entry of the true t
 DENSE_LIMIT = 400  # free DOFs up to which the smallest eigenpair comes from a dense eigh
 LLT_BACKEND = "cholmod-certificate"
 LDLT_BACKEND = "cholmod-certificate-ldlt"
-KRYLOV_STEPS = 30  # solves of the smallest-eigenpair estimate above DENSE_LIMIT
+KRYLOV_STEPS = 20  # solves of the smallest-eigenpair estimate above DENSE_LIMIT
 _BRACKET_RATIO = 4.0  # an unstable state's shift c is bracketed to |λ_min| < c ≤ 4·(bracket's lower end)
 
 
@@ -170,8 +183,7 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
 
     value = mode = None
     if estimate_eigenvalue:
-        value, vector = _smallest_eigenpair(problem, matrix, llt, tolerance,
-                                            negatives, scale)
+        value, vector = _smallest_eigenpair(matrix, llt, tolerance, negatives, scale)
         if vector is not None:
             mode = np.zeros(problem.n_dofs)
             mode[free] = vector
@@ -204,7 +216,7 @@ def _count_negative_pivots(workspace: Workspace, matrix: sp.csc_matrix, toleranc
     raise NotPositiveDefinite("CHOLMOD LDLt: zero pivots at every nudged shift")
 
 
-def _smallest_eigenpair(problem, matrix, llt, tolerance, negatives, scale):
+def _smallest_eigenpair(matrix, llt, tolerance, negatives, scale):
     """(λ_min, its eigenvector on the free DOFs) of the true tangent, (None, None) if not found."""
     n = matrix.shape[0]
     if n <= DENSE_LIMIT:
@@ -220,15 +232,14 @@ def _smallest_eigenpair(problem, matrix, llt, tolerance, negatives, scale):
         shift = _bracket_shift(llt, matrix, tolerance, scale)
         if shift is None:
             return None, None
-    return _shift_invert(problem, matrix, llt, shift, n)
+    return _shift_invert(matrix, llt, shift)
 
 
 def _bracket_shift(llt, matrix, lower: float, scale: float):
-    """A shift c with K + c·I factored and |λ_min| < c ≤ 4·lower' (bisection in log c).
-
-    ``lower`` is a shift at which the factorisation failed. Upper start: the Gershgorin bound
-    (largest absolute row sum of K) makes K + c·I positive definite.
-    """
+    """A shift c at which K + c·I is factored (left in ``llt``), with c ≤ 4 × a shift at which
+    it is not, so |λ_min| < c ≤ 4|λ_min|: bisection in log c from ``lower`` (a shift that failed)
+    to the Gershgorin bound (largest absolute row sum of K), above which K + c·I is positive
+    definite. None if even that does not factor (round-off)."""
     full = matrix + sp.tril(matrix, -1).T
     gershgorin = float(np.max(np.asarray(abs(full).sum(axis=1)).ravel()))
     upper = 1.01 * max(gershgorin, scale) + lower
@@ -247,7 +258,7 @@ def _bracket_shift(llt, matrix, lower: float, scale: float):
     return upper
 
 
-def _shift_invert(problem, matrix, llt, shift, n, steps=KRYLOV_STEPS):
+def _shift_invert(matrix, llt, shift, steps=KRYLOV_STEPS):
     """Smallest Ritz pair of K on the Krylov space of (K + c·I)⁻¹ (shift-invert Lanczos).
 
     Full reorthogonalisation, a fixed number of solves, no convergence test: the Ritz value
@@ -259,6 +270,7 @@ def _shift_invert(problem, matrix, llt, shift, n, steps=KRYLOV_STEPS):
     """
     import scipy.linalg
 
+    n = matrix.shape[0]
     diagonal = matrix.diagonal()
     upper = matrix.T.tocsr()  # the strictly upper part's products through the transposed lower triangle
 
