@@ -33,7 +33,7 @@ def seconds_per_step(problem, solver, accumulate: str, steps: int, repeats: int 
     best = np.inf
     for _ in range(repeats):
         res = DAMPED[solver].solve(problem, max_steps=steps, accumulate=accumulate, **PAPER)
-        best = min(best, res.stats["seconds"] / max(res.stats["steps"], 1))
+        best = min(best, res.seconds / max(res.iterations, 1))
     return best
 
 
@@ -84,15 +84,15 @@ def accuracy_table(steps_limit: int | None):
         res = solver.solve(problem, max_steps=steps_limit, **PAPER)
         error = abs(res.energy - ref.energy) / ref.energy
         reaction_error = abs(res.reaction / ref.reaction - 1)
-        seconds = res.stats["seconds"]
+        seconds = res.seconds
         match = next(((rtol, s) for rtol, r, s, e in newton_runs if r.converged and e <= error), None)
         rtol_text, newton_s, ratio = ("-", np.nan, np.nan) if match is None else (f"{match[0]:.0e}", match[1],
                                                                                    seconds / match[1])
-        print(f"{name:>9} {res.reason:>10} {res.stats['steps']:>8} {res.stats['simulated_time_us']:>8.1f} "
+        print(f"{name:>9} {res.reason:>10} {res.iterations:>8} {res.stats['simulated_time_us']:>8.1f} "
               f"{seconds:>8.2f} {error:>10.2e} {reaction_error:>12.2e} | {rtol_text:>11} {newton_s:>8.3f} "
               f"{ratio:>9.0f}x")
         if res.reason == "max-steps":  # the ramp alone needs at least seconds / load factor
-            full = res.stats["seconds"] / max(res.stats["load_factor"], 1e-12)
+            full = res.seconds / max(res.stats["load_factor"], 1e-12)
             print(f"{'':>9} capped at {steps_limit} steps: NOT converged (load factor "
                   f"{res.stats['load_factor']:.3f}), the errors and ratio above are meaningless; "
                   f"the ramp alone would take >= {full:.0f} s")

@@ -27,6 +27,8 @@ from _cases import three_support_top_problem  # noqa: E402  (deto_newton.load_ca
 
 from solvers import assembly, newton  # noqa: E402
 from solvers.linalg import Cholmod, NotPositiveDefinite  # noqa: E402
+from solvers.newton.model import Model  # noqa: E402
+from deto_newton.sensitivity import bond_penalty  # noqa: E402
 
 SIZES = ["90x30", "180x60", "300x100", "520x173", "900x300"]
 POTENTIALS = ["lin", "weak", "weak_t", "weak_c", "stiff"]
@@ -35,7 +37,7 @@ POTENTIALS = ["lin", "weak", "weak_t", "weak_c", "stiff"]
 def one_factorisation_seconds(problem, result, repeats: int = 3) -> float:
     """Median time of one numeric CHOLMOD factorisation of the tangent at the solution."""
     assembler = assembly.TangentAssembler(problem.bonds, problem.n_particles, problem.free_dofs)
-    model = newton._Model(problem, assembler, "lower")
+    model = Model(problem, assembler, "lower")
     point = model.point(result.displacements.ravel().copy())
     backend = Cholmod()
     for tau in (0.0, 1.0):
@@ -100,7 +102,7 @@ def main(argv=None):
         options["log"] = True
 
     kind = "noise" if args.noise else "smooth field"
-    rtol = options.get("rtol", newton.DEFAULTS["rtol"])
+    rtol = options.get("rtol", newton.NewtonOptions().rtol)
     print(f"three_support_top, chi = {args.chi}, warm: chi perturbed by {args.perturb} ({kind}), "
           f"u = -0.4 mm, rtol = {rtol}"
           f"{', options ' + str({k: v for k, v in options.items() if k != 'log'}) if options else ''}")
@@ -122,18 +124,16 @@ def main(argv=None):
             cold_s = time.perf_counter() - t0
             fac_s = one_factorisation_seconds(problem, cold)
             s = cold.stats
-            line = (f"{size:>8} {n_particles:>7} {name:>9} | {cold_s:7.3f} {s.get('iterations', 0):4d} "
-                    f"{s['factorisations']:4d} {s.get('increments', 0):4d} {s.get('relative_residual', 0):8.1e} "
+            line = (f"{size:>8} {n_particles:>7} {name:>9} | {cold_s:7.3f} {cold.iterations:4d} "
+                    f"{cold.factorisations:4d} {s.get('increments', 0):4d} {s.get('relative_residual', 0):8.1e} "
                     f"{cold.reason:>14} | {fac_s:8.4f} {cold_s / fac_s:8.1f} |")
             if not args.no_warm:
                 chi = perturbed_chi(lattice, args.chi, args.perturb, smooth=not args.noise, seed=n_particles)
-                kappa = chi[lattice.bonds[:, 0]] ** 2 * chi[lattice.bonds[:, 1]] ** 2
-                warm_problem = problem.with_kappa(kappa)
+                warm_problem = problem.with_kappa(bond_penalty(chi, lattice.bonds, 2.0))
                 t0 = time.perf_counter()
                 warm = newton.solve(warm_problem, warm_start=cold.displacements, workspace=workspace, **options)
                 warm_s = time.perf_counter() - t0
-                w = warm.stats
-                line += (f" {warm_s:7.3f} {w.get('iterations', 0):3d} {w['factorisations']:3d} "
+                line += (f" {warm_s:7.3f} {warm.iterations:3d} {warm.factorisations:3d} "
                          f"{warm_s / fac_s:8.1f} {warm.reason:>10}")
             print(line, flush=True)
 

@@ -12,6 +12,7 @@ from deto_newton.deto2d import CHI_MIN_FOR_ZERO, Deto2dError, read_deto2d
 from deto_newton.errors import SceneError, SceneWarning
 from deto_newton.output import read_history_csv, write_dump
 from deto_newton.scene import SCENE_READERS, load_case
+from solvers.quickmin import QuickMinOptions
 
 # 12 x 6 lattice: 69 particles; bottom corners 0 and 11; top row (odd) 58..68, 64 at x = 6.5 mm.
 N = 69
@@ -120,7 +121,8 @@ def test_defaults_of_an_original_file(tmp_path):
     assert scene.initial_chi is None and np.all(scene.initial_design() == 0.5)
     assert scene.physics.grounding_stiffness > 0
     assert scene._raw["output"] == {"thermo": [["y", 64], ["Fy", 64]]}  # OUT_EVERY is not kept
-    assert scene.solver_options("quickmin")["rate"] == 1e-4  # no setdisp: the paper's rate
+    assert "rate" not in scene.solver_options("quickmin")  # no setdisp: the paper's rate, QuickMinOptions'
+    assert QuickMinOptions(**scene.solver_options("quickmin")).rate == 1e-4
     assert scene.name == "model" and scene.source.endswith("model.dat")
 
 
@@ -462,8 +464,9 @@ def test_deto_run_reports_a_bad_line(tmp_path, capsys):
 
 
 def test_deto_run_quickmin_takes_the_file_parameters(tmp_path, monkeypatch, capsys):
-    from deto_newton import analysis
-    from solvers import newton
+    from dataclasses import replace as replace_field
+
+    from solvers import newton, registry
 
     received = []
 
@@ -471,7 +474,8 @@ def test_deto_run_quickmin_takes_the_file_parameters(tmp_path, monkeypatch, caps
         received.append(options)
         return newton.solve(problem)
 
-    monkeypatch.setitem(analysis.SOLVERS, "quickmin", recording_quickmin)
+    spec = registry.SOLVERS["quickmin"]
+    monkeypatch.setitem(registry.SOLVERS, "quickmin", replace_field(spec, solve=recording_quickmin))
     path = write(tmp_path, replace(ORIGINAL, "setforce y 64 -0.1", "setdisp y 64 -0.01 3e-4"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)

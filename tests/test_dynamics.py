@@ -37,8 +37,9 @@ from deto_newton.potentials import get_potential
 from deto_newton.sensitivity import bond_penalty
 from solvers import fire, newton, quickmin
 from solvers.bonds import residual, strain_energy
-from solvers.dynamics import EnergyMonitor, ForceField, Progress, Ramp, capped_step
-from solvers.fire import Fire
+from solvers.dynamics import EnergyMonitor, Progress, Ramp, capped_step
+from solvers.forcefield import ForceField
+from solvers.fire import Fire, FireOptions
 from solvers.problem import EquilibriumProblem
 from solvers.quickmin import QuickMin
 
@@ -187,7 +188,7 @@ def test_quickmin_step_rules():
 def test_fire_step_rules():
     problem = single_bond()
     field = ForceField.build(problem)
-    integrator = Fire(dt=0.02, dt_max=0.2, dt_min=0.0004, delay=2, dmax=1.0)
+    integrator = Fire.from_options(FireOptions(dt=0.02, dt_max=0.2, dt_min=0.0004, delay=2, dmax=1.0), mass=1.0)
     state = integrator.init(4)
     u = np.zeros(4)
     u[2] = 2e-3  # stretched to twice the equilibrium elongation: force −0.1 kN along x
@@ -278,8 +279,9 @@ def test_quickmin_with_the_paper_parameters_converges_on_a_weak_case():
     assert res.reaction == pytest.approx(ref.reaction, rel=6 * np.sqrt(error))  # observed 1.8e-3
     stats = res.stats
     assert stats["ramp_steps"] == 10_000  # 0.02 mm / (1e-4 mm/µs × 0.02 µs)
-    assert stats["steps"] > stats["ramp_steps"] and stats["simulated_time_us"] == pytest.approx(0.02 * stats["steps"])
-    assert stats["seconds"] > 0 and stats["velocity_resets"] >= 0 and stats["solver"] == "quickmin"
+    assert res.iterations > stats["ramp_steps"] and stats["simulated_time_us"] == pytest.approx(0.02 * res.iterations)
+    assert res.seconds > 0 and stats["velocity_resets"] >= 0 and stats["solver"] == "quickmin"
+    assert res.force_evaluations == res.iterations + 1 and res.factorisations == 0  # one evaluation per step
     u = res.displacements.ravel()
     assert np.all(u[problem.fixed_dofs] == 0.0)  # fixed DOFs never move
     assert np.array_equal(u[problem.prescribed_dofs], problem.prescribed_mm)  # exactly at target
@@ -306,7 +308,7 @@ def test_fire_needs_fewer_steps_than_quickmin_for_the_same_accuracy_under_force_
     assert all(r.converged and r.stats["criterion"] == "ftol" for r in runs.values())
     errors = {name: relative_energy_error(r, ref) for name, r in runs.items()}
     assert errors["fire"] <= errors["quickmin"] < 1e-5  # observed 3e-7 and 1.7e-6
-    assert runs["fire"].stats["steps"] * 5 < runs["quickmin"].stats["steps"]  # observed 513 vs 11,097
+    assert runs["fire"].iterations * 5 < runs["quickmin"].iterations  # observed 513 vs 11,097
 
 
 def test_fire_agrees_with_newton_without_geometric_nonlinearity():
@@ -323,7 +325,7 @@ def test_fire_agrees_with_newton_without_geometric_nonlinearity():
 def test_a_ramp_that_cannot_reach_its_target_stops_with_max_steps(name):
     problem = weak_displacement_case(0.02)
     res = SOLVERS[name].solve(problem, rate=1e-6, max_steps=500)
-    assert not res.converged and res.reason == "max-steps" and res.stats["steps"] == 500
+    assert not res.converged and res.reason == "max-steps" and res.iterations == 500
     assert res.stats["ramp_steps"] is None and 0 < res.stats["load_factor"] < 1
     imposed = res.displacements.ravel()[problem.prescribed_dofs]
     assert np.all(np.abs(imposed) < 0.02) and np.all(imposed < 0)
@@ -355,7 +357,7 @@ def test_zero_load_converges_at_zero_energy():
     problem = single_bond(0.0)
     for solver in SOLVERS.values():
         res = solver.solve(problem)
-        assert res.converged and res.energy == 0.0 and res.stats["steps"] <= 20
+        assert res.converged and res.energy == 0.0 and res.iterations <= 20
 
 
 # --- monitor, path, continuation --------------------------------------------------------
@@ -367,7 +369,7 @@ def test_callback_reports_progress(name):
     res = SOLVERS[name].solve(weak_displacement_case(0.004), rate=1e-3, callback=seen.append, callback_every=50)
     assert res.converged
     assert all(isinstance(p, Progress) for p in seen)
-    assert [p.step for p in seen[:3]] == [0, 50, 100] and seen[-1].step == res.stats["steps"]
+    assert [p.step for p in seen[:3]] == [0, 50, 100] and seen[-1].step == res.iterations
     assert seen[-1].load_factor == 1.0 and np.isfinite(seen[-1].energy) and isinstance(seen[-1].line(), str)
 
 
@@ -387,7 +389,7 @@ def test_fire_continues_from_a_given_state_and_load():
     ref = reference("weak-disp", problem)
     # from the equilibrium itself: stops after the first blocks, where it was
     res = fire.solve(problem, initial_displacements=ref.displacements, initial_load_factor=1.0)
-    assert res.converged and res.stats["steps"] <= 50 and res.stats["ramp_steps"] == 0
+    assert res.converged and res.iterations <= 50 and res.stats["ramp_steps"] == 0
     assert relative_energy_error(res, ref) < 1e-9
     # from the half-load equilibrium: ramps only the remaining half
     half = EquilibriumProblem(problem.positions, problem.bonds, problem.rest_lengths, problem.kappa,
@@ -405,11 +407,11 @@ def test_bincount_and_sparse_accumulation_give_the_same_run():
     a = quickmin.solve(problem, accumulate="sparse")
     b = quickmin.solve(problem, accumulate="bincount")
     # the sums differ in the last bit, which can shift the stop by a few blocks of 10 steps
-    assert abs(a.stats["steps"] - b.stats["steps"]) <= 0.05 * a.stats["steps"]
+    assert abs(a.iterations - b.iterations) <= 0.05 * a.iterations
     assert a.energy == pytest.approx(b.energy, rel=1e-6)
 
 
 def test_fire_stops_after_too_many_consecutive_uphill_steps():
     # the very first step has v = 0, so F·v = 0 counts as uphill (as in LAMMPS)
     res = fire.solve(weak_displacement_case(0.004), max_uphill=0)
-    assert not res.converged and res.reason == "max-uphill" and res.stats["steps"] == 1
+    assert not res.converged and res.reason == "max-uphill" and res.iterations == 1

@@ -101,7 +101,7 @@ def test_uniaxial_stress_gives_the_triangular_lattice_modulus(name, geometric_no
     result = newton.solve(problem)
     assert_equilibrium(result, problem)
     if name == "lin" and not geometric_nonlinearity:
-        assert result.stats["factorisations"] == 1
+        assert result.factorisations == 1
     e_t = 2 * K0 / np.sqrt(3)
     height = lat.nely * np.sqrt(3) / 2  # rows × row spacing (D = 1)
     right = lat.outermost("right")
@@ -197,7 +197,7 @@ def test_linear_problem_is_one_factorisation_and_one_solve(three_support_top):
     result = newton.solve(problem, linear_solver="cholmod")
     assert_equilibrium(result, problem)
     s = result.stats
-    assert (s["factorisations"], s["solves"], s["iterations"], s["increments"]) == (1, 1, 0, 1)
+    assert (result.factorisations, result.solves, result.iterations, s["increments"]) == (1, 1, 0, 1)
     assert s["criterion"] == "linear-solve"
 
 
@@ -255,7 +255,7 @@ def test_load_path_only_when_asked_and_at_the_requested_points(three_support_top
 def test_linear_load_path_scales_without_extra_solves(three_support_top):
     problem, _ = three_support_top(20, 8, "lin", geometric_nonlinearity=False)
     result = newton.solve(problem, trace_path=True, path_points=[0.5, 1.0])
-    assert result.stats["factorisations"] == 1
+    assert result.factorisations == 1
     assert np.allclose(result.path.energy, [0.25 * result.energy, result.energy])
     assert np.allclose(result.path.reaction_kN, [0.5 * result.reaction, result.reaction])
 
@@ -280,7 +280,7 @@ def test_default_case_converges_to_1e_10_and_reuses_the_pattern(three_support_to
     result = newton.solve(problem, workspace=workspace)
     assert_equilibrium(result, problem)
     s = result.stats
-    assert s["analyses"] == 1 and s["iterations"] <= 15
+    assert s["analyses"] == 1 and result.iterations <= 15
     assert result.reaction > 0 and result.energy > 0
     # weak bonds on their plateau under compression: some bonds are far past δ = 1/a
     assert np.min(result.elongations) < -5 / A
@@ -292,11 +292,11 @@ def test_default_case_converges_to_1e_10_and_reuses_the_pattern(three_support_to
     assert cold.stats["analyses"] == 1  # no workspace: its own pattern and symbolic analysis
     assert_equilibrium(warm, other)
     assert warm.stats["analyses"] == 0 and warm.stats["warm_start"] == "used"
-    assert warm.stats["factorisations"] < cold.stats["factorisations"]
+    assert warm.factorisations < cold.factorisations
     assert np.isclose(warm.energy, cold.energy, rtol=1e-8)
     # re-solving the same design from its own solution: nothing to do
     again = newton.solve(problem, warm_start=result.displacements, workspace=workspace)
-    assert again.stats["factorisations"] <= 1 and again.converged
+    assert again.factorisations <= 1 and again.converged
 
 
 def test_monitor_callback_and_log(capsys, three_support_top):
@@ -304,7 +304,7 @@ def test_monitor_callback_and_log(capsys, three_support_top):
     records = []
     result = newton.solve(problem, callback=records.append, log=True)
     lines = [line for line in capsys.readouterr().out.splitlines() if line.startswith("newton inc")]
-    assert len(records) == len(lines) == result.stats["iterations"] > 0
+    assert len(records) == len(lines) == result.iterations > 0
     assert records[-1].relative_residual <= 1e-10
     for field in ("lambda", "rres", "step", "ls", "asm", "fac", "sol"):
         assert field in lines[0]
@@ -320,11 +320,10 @@ def test_reasons_when_giving_up_are_explicit_and_never_nan(three_support_top):
     strict = newton.solve(problem, adaptive_increments=False, max_increment_iterations=2, stall_iterations=0,
                           fallback=None)
     assert not strict.converged and strict.reason == "max-increment-iterations"
-    with pytest.raises(TypeError, match="unknown options"):
+    with pytest.raises(TypeError, match=r"unknown option.*'tolerance'"):
         newton.solve(problem, tolerance=1e-3)
-    assert set(newton.DEFAULTS) >= {"rtol", "atol", "max_iterations", "linear_solver", "initial_increment",
-                                    "min_increment", "max_step_mm", "trace_path", "path_points",
-                                    "warm_start", "callback", "log"}
+    with pytest.raises(ValueError, match="rtol = -1"):
+        newton.solve(problem, rtol=-1.0)
 
 
 # --- hard cases: each converges, or gives up with one named reason; never NaN ---------------------
@@ -395,5 +394,5 @@ def test_a_failing_warm_start_restarts_cold_after_warm_iterations(three_support_
     far = np.random.default_rng(3).normal(0.0, 0.2, problem.n_dofs)  # nothing like the solution
     res = newton.solve(problem, warm_start=far, warm_iterations=2, fallback=None)
     assert res.converged and res.stats["warm_start"] == "failed, restarted cold"
-    assert res.stats["iterations"] <= cold.stats["iterations"] + 3  # 2 wasted, then the cold solve
+    assert res.iterations <= cold.iterations + 3  # 2 wasted, then the cold solve
     assert res.energy == pytest.approx(cold.energy, rel=1e-10)

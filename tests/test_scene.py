@@ -9,6 +9,7 @@ import pytest
 from deto_newton.errors import SceneError, SceneWarning
 from deto_newton.potentials import Linear, Weak
 from deto_newton.scene import Scene, equilibrium_problem, load_case, rigid_body_modes
+from solvers.fire import FireOptions
 from solvers.problem import EquilibriumProblem
 
 BASE = """\
@@ -59,7 +60,9 @@ def test_base_scene_loads(tmp_path):
         2.0, 1e-3, 0.1, 0.004, 1.1, 1.0, 0.5, True)
     assert scene.physics.geometric_nonlinearity is True and scene.physics.grounding_stiffness == 0.0
     assert scene.solver["name"] == "newton"
-    assert scene.solver_options("fire") == {"dt": 0.02, "dmax": 0.02, "etol": 1e-8, "rate": 1e-4, "average": 10}
+    assert scene.solver_options("fire") == {}  # defaults live in the options type: the paper's Table 2
+    fire = FireOptions(**scene.solver_options("fire"))
+    assert (fire.dt, fire.dmax, fire.etol, fire.rate, fire.average) == (0.02, 0.02, 1e-8, 1e-4, 10)
     assert np.all(scene.initial_design() == 0.5)
     assert scene.fixed_dofs.dtype.kind == "i" and scene.fixed_dofs.shape[1] == 2
     assert scene.prescribed.shape == (1, 3)
@@ -347,3 +350,30 @@ def test_equilibrium_problem_forces():
     assert len(problem.prescribed_dofs) == 0
     with pytest.raises(ValueError):
         equilibrium_problem(scene, np.ones(3))
+
+
+def test_unknown_newton_key_is_a_load_time_error_naming_key_section_and_closest(tmp_path):
+    with pytest.raises(SceneError) as err:
+        load_case(write(tmp_path, BASE + "\n[solver.newton]\nrtl = 1e-6\n"))
+    assert err.value.key == "solver.newton.rtl"
+    message = str(err.value)
+    assert "'rtl'" in message and "[solver.newton]" in message and "did you mean 'rtol'" in message
+    with pytest.raises(SceneError, match=r"\[solver.newton\] max_iterations = 0.5 must be an integer >= 1"):
+        load_case(write(tmp_path, BASE + "\n[solver.newton]\nmax_iterations = 0.5\n"))
+
+
+def test_unknown_newton_key_from_the_cli_exits_2_with_one_line(tmp_path, capsys):
+    from deto_newton.cli import main
+
+    status = main(["run", str(write(tmp_path, BASE + "\n[solver.newton]\nrtl = 1e-6\n")), "--out", str(tmp_path / "r"),
+                   "--quiet"])
+    err = capsys.readouterr().err
+    assert status == 2 and err.count("\n") == 1 and "did you mean 'rtol'" in err
+
+
+def test_scene_solver_table_reaches_the_solver_as_its_options_type(tmp_path):
+    scene = load_case(write(tmp_path, BASE + "\n[solver.newton]\nrtol = 1e-6\n"))
+    from solvers.registry import get_solver
+
+    options = get_solver("newton").options(**scene.solver_options("newton"))
+    assert options.rtol == 1e-6 and options.max_iterations == 500  # the rest are NewtonOptions' defaults

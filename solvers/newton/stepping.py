@@ -46,29 +46,36 @@ def _backend_and_assembler(problem: EquilibriumProblem, linear_solver, workspace
     return get_linear_solver(linear_solver), workspace.assembler
 
 
-def newton_solve(problem: EquilibriumProblem, opts: NewtonOptions, *, workspace: Workspace | None = None,
-                 warm_start=None, trace_path: bool = False, path_points=None, callback=None, log=False):
-    """Static equilibrium of ``problem`` by incremental (projected) Newton, without fallback."""
-    t_start = time.perf_counter()
-    backend, assembler = _backend_and_assembler(problem, opts.linear_solver, workspace)
-    counters0 = dict(backend.counters())
-    model = Model(problem, assembler, backend.triangle)
-    monitor = Monitor(callback, log)
-    lin = Linearisation(model, backend, monitor)
-    lin.tau = float(opts.initial_projection) if warm_start is None else 0.0
-    max_step = opts.max_step_mm
-    if max_step is None:
-        max_step = 0.5 * float(np.min(problem.rest_lengths)) if len(problem.rest_lengths) else np.inf
-    ctx = Context(model=model, lin=lin, monitor=monitor, options=opts, max_step=max_step,
-                  atol=default_atol(problem) if opts.atol is None else float(opts.atol))
-    path = PathRecorder(problem, path_points) if trace_path else None
-    extras = {"warm_start": "none"}
+class Session:
+    """One Newton solve's pieces (model, tangent, monitor, counters) and how it ends (finish)."""
 
-    def finish(u, converged, reason, load_factor, **extra):
+    def __init__(self, problem: EquilibriumProblem, opts: NewtonOptions, workspace: Workspace | None,
+                 trace_path: bool, path_points, callback, log, warm: bool):
+        self.t_start = time.perf_counter()
+        self.problem, self.opts = problem, opts
+        self.workspace = workspace if workspace is not None else Workspace(problem)
+        self.backend, assembler = _backend_and_assembler(problem, opts.linear_solver, self.workspace)
+        self.counters0 = dict(self.backend.counters())
+        model = Model(problem, assembler, self.backend.triangle)
+        monitor = Monitor(callback, log)
+        lin = Linearisation(model, self.backend, monitor)
+        lin.tau = 0.0 if warm else float(opts.initial_projection)
+        max_step = opts.max_step_mm
+        if max_step is None:
+            max_step = 0.5 * float(np.min(problem.rest_lengths)) if len(problem.rest_lengths) else np.inf
+        self.ctx = Context(model=model, lin=lin, monitor=monitor, options=opts, max_step=max_step,
+                           atol=default_atol(problem) if opts.atol is None else float(opts.atol))
+        self.path = PathRecorder(problem, path_points) if trace_path else None
+        self.extras = {"warm_start": "none"}
+
+    def finish(self, u, converged, reason, load_factor, **extra):
+        """The EquilibriumResult at displacements ``u``, with the counters of this solve."""
+        ctx, backend = self.ctx, self.backend
+        model, lin = ctx.model, ctx.lin
         counters = backend.counters()
-        done = {name: counters[name] - counters0.get(name, 0) for name in counters}
+        done = {name: counters[name] - self.counters0.get(name, 0) for name in counters}
         counts, last = ctx.counts, ctx.convergence
-        stats = {**extras, **extra, "load_factor": load_factor, "increments": counts.increments,
+        stats = {**self.extras, **extra, "load_factor": load_factor, "increments": counts.increments,
                  "increment_attempts": counts.increment_attempts, "increment_failures": counts.increment_failures,
                  "backtracks": counts.backtracks, "expansions": counts.expansions,
                  "chord_steps": counts.chord_steps, "saddle_escapes": counts.saddle_escapes,
@@ -84,10 +91,19 @@ def newton_solve(problem: EquilibriumProblem, opts: NewtonOptions, *, workspace:
             stats.update(criterion=stats.get("criterion", last.criterion), residual_norm=last.residual_norm,
                          force_scale=last.force_scale, tolerance=last.tolerance,
                          relative_residual=last.relative_residual, energy_decrement=last.energy_decrement)
-        return make_result(problem, u, converged, reason, stats, path.result() if path else None,
+        return make_result(self.problem, u, converged, reason, stats, self.path.result() if self.path else None,
                            iterations=counts.iterations, force_evaluations=model.force_evaluations,
                            factorisations=done["factorisations"], solves=done["solves"],
-                           seconds=time.perf_counter() - t_start)
+                           seconds=time.perf_counter() - self.t_start)
+
+
+def newton_solve(problem: EquilibriumProblem, opts: NewtonOptions, *, workspace: Workspace | None = None,
+                 warm_start=None, trace_path: bool = False, path_points=None, callback=None, log=False):
+    """Static equilibrium of ``problem`` by incremental (projected) Newton, without fallback."""
+    session = Session(problem, opts, workspace, trace_path, path_points, callback, log, warm_start is not None)
+    ctx, path, finish = session.ctx, session.path, session.finish
+    model, lin, monitor = ctx.model, ctx.lin, ctx.monitor
+    extras = session.extras
 
     u0 = problem.imposed_displacements(0.0)
     if len(model.free) == 0:  # nothing to solve for
