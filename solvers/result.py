@@ -7,6 +7,7 @@ import numpy as np
 
 from .bonds import bond_energies, bond_forces, bond_state, grounding_energy, internal_forces
 from .problem import EquilibriumProblem
+from .stability import NOT_CHECKED, StabilityCertificate
 
 
 @dataclass
@@ -17,6 +18,29 @@ class LoadPath:
     displacement_mm: np.ndarray  # (n,) imposed displacement magnitude (max |target| × load factor)
     reaction_kN: np.ndarray  # (n,) total reaction along the imposed direction
     energy: np.ndarray  # (n,) strain energy, kN·mm
+
+
+@dataclass(frozen=True)
+class SnapEvent:
+    """A loss of stability on the quasi-static path and where the structure fell."""
+
+    load_factor: float  # λ where the branch was found unstable (located by bisection)
+    stable_load_factor: float  # the largest λ below it still certified stable
+    energy_before: float  # Π on the unstable branch, kN·mm
+    energy_after: float  # Π of the stable state it fell into, kN·mm
+    min_eigenvalue: float | None  # of the true tangent on the unstable branch, kN/mm
+    moved_particles: tuple  # ids of the particles that moved most in the snap, largest first
+    largest_move_mm: float
+
+    @property
+    def energy_released(self) -> float:
+        return self.energy_before - self.energy_after
+
+    def to_dict(self) -> dict:
+        return {"load_factor": self.load_factor, "stable_load_factor": self.stable_load_factor,
+                "energy_before": self.energy_before, "energy_after": self.energy_after,
+                "energy_released": self.energy_released, "min_eigenvalue": self.min_eigenvalue,
+                "moved_particles": [int(i) for i in self.moved_particles], "largest_move_mm": self.largest_move_mm}
 
 
 @dataclass
@@ -42,6 +66,20 @@ class EquilibriumResult:
     factorisations: int = 0  # numeric factorisations of a tangent (0 for damped dynamics)
     solves: int = 0  # triangular solves with a factor
     seconds: float = 0.0  # wall time of the solve
+    # which equilibrium this is: its stability, and how it was reached
+    certificate: StabilityCertificate = NOT_CHECKED  # inertia of the true tangent at this state
+    protocol: str = ""  # "path" (quasi-static path), "continuation", "ramp" (damped dynamics), "linear"
+    events: tuple = ()  # SnapEvent of every loss of stability met on the way
+
+    @property
+    def stable(self) -> bool | None:
+        """True / False: certified (un)stable; None: not checked."""
+        return self.certificate.stable
+
+    @property
+    def min_eigenvalue(self) -> float | None:
+        """Estimate of the smallest eigenvalue of the true tangent, kN/mm (None: not estimated)."""
+        return self.certificate.min_eigenvalue
 
     @property
     def success(self) -> bool:
@@ -64,7 +102,8 @@ def make_result(problem: EquilibriumProblem, u: np.ndarray, converged: bool, rea
                 stats: dict, path: LoadPath | None = None, **counters) -> EquilibriumResult:
     """Evaluate every output field of a solver at the final displacement u (2N,).
 
-    ``counters``: iterations, force_evaluations, factorisations, solves, seconds.
+    ``counters``: iterations, force_evaluations, factorisations, solves, seconds, and
+    certificate, protocol, events.
     """
     state = bond_state(problem, u)
     energies = bond_energies(problem, state)
