@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from .bonds import BondState
+from .bonds import BondState, add_grounding_force, scatter_ends
 from .problem import EquilibriumProblem
 
 TRIANGLES = ("lower", "full")
@@ -202,15 +202,7 @@ def tangent_product(problem: EquilibriumProblem, coefficients, v: np.ndarray) ->
     dv = vv[j] - vv[i]
     wx = a * dv[:, 0] + b * dv[:, 1]
     wy = b * dv[:, 0] + c * dv[:, 1]
-    n = problem.n_particles
-    out = np.empty((n, 2))
-    out[:, 0] = np.bincount(j, weights=wx, minlength=n) - np.bincount(i, weights=wx, minlength=n)
-    out[:, 1] = np.bincount(j, weights=wy, minlength=n) - np.bincount(i, weights=wy, minlength=n)
-    out = out.ravel()
-    if problem.grounding_stiffness:
-        free = problem.free_dofs
-        out[free] += problem.grounding_stiffness * v[free]
-    return out
+    return add_grounding_force(problem, v, scatter_ends(i, j, problem.n_particles, wx, wy))
 
 
 def _same_memory(x: np.ndarray, y: np.ndarray) -> bool:

@@ -1,15 +1,21 @@
 """Bond kinematics, energy and internal forces of an EquilibriumProblem at a displacement state.
 
-Shared by every solver. With geometric nonlinearity on, δ uses the deformed length and
-the bond forces act along the current direction; off, δ = n0·(u_j − u_i) and directions
-stay frozen at their undeformed values.
+One evaluator, :class:`BondGeometry`, serves every solver: Newton and the result builder
+through :func:`bond_state`, damped dynamics through :class:`solvers.forcefield.ForceField`.
+With geometric nonlinearity on, δ uses the deformed length and the bond forces act along the
+current direction; off, δ = n0·(u_j − u_i) and directions stay frozen at their undeformed values.
+The grounding springs (½ k_g u² on every free DOF) live here too.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse as sp
 
+from .linalg import dot
 from .problem import EquilibriumProblem
 
 
@@ -22,19 +28,116 @@ class BondState:
     direction: np.ndarray  # (M, 2) unit vector i -> j used for the forces
 
 
+class Kinematics(NamedTuple):
+    """Bond kinematics at one state, by component: what :meth:`BondGeometry.kinematics` returns."""
+
+    vx: np.ndarray  # (M,) current bond vector d0 + (u_j − u_i), x (geometric nonlinearity off: u_j − u_i)
+    vy: np.ndarray  # (M,) the same, y
+    length: np.ndarray  # (M,) current length, mm (off: the rest length)
+    delta: np.ndarray  # (M,) elongation δ, mm
+
+
+class BondGeometry:
+    """The undeformed bonds of one problem, precomputed once, and their kinematics at any u.
+
+    Holds the ends i, j, the undeformed bond vectors d0 = x_j − x_i and unit vectors n0 by
+    component (contiguous, for the hot paths), and with ``incidence=True`` the sparse (N, M)
+    incidence matrix (+1 at (j, b), −1 at (i, b)) and its transpose, which gather bond
+    differences and scatter bond forces faster than ``take`` / ``bincount`` (damped dynamics).
+    Both ways give bit-identical differences (±1 products are exact).
+    """
+
+    def __init__(self, problem: EquilibriumProblem, incidence: bool = False):
+        self.problem = problem
+        self.i = np.ascontiguousarray(problem.bonds[:, 0], dtype=np.intp)
+        self.j = np.ascontiguousarray(problem.bonds[:, 1], dtype=np.intp)
+        # np.take is several times faster than fancy indexing of (N, 2) rows
+        d0 = np.take(problem.positions, self.j, axis=0) - np.take(problem.positions, self.i, axis=0)
+        self.d0x, self.d0y = d0[:, 0].copy(), d0[:, 1].copy()
+        self.incidence = self.incidence_t = None
+        if incidence:
+            n, m = problem.n_particles, len(self.i)
+            bonds = np.arange(m)
+            self.incidence = sp.csr_matrix(
+                (np.r_[np.ones(m), -np.ones(m)], (np.r_[self.j, self.i], np.r_[bonds, bonds])), shape=(n, m))
+            self.incidence_t = self.incidence.T.tocsr()
+
+    @cached_property
+    def n0x(self) -> np.ndarray:
+        """(M,) undeformed unit bond vector, x."""
+        return self.d0x / self.problem.rest_lengths
+
+    @cached_property
+    def n0y(self) -> np.ndarray:
+        return self.d0y / self.problem.rest_lengths
+
+    @cached_property
+    def n0(self) -> np.ndarray:
+        """(M, 2) undeformed unit bond vectors (the frozen directions with geometric nonlinearity off)."""
+        return np.column_stack([self.n0x, self.n0y])
+
+    def differences(self, values: np.ndarray) -> np.ndarray:
+        """(M,) values[j] − values[i] for an (N,) array."""
+        if self.incidence_t is not None:
+            return self.incidence_t @ values
+        return values.take(self.j) - values.take(self.i)
+
+    def scatter(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+        """(2N,) Σ over bonds of +f at end j and −f at end i (f by component, (M,) each)."""
+        if self.incidence is None:
+            return scatter_ends(self.i, self.j, self.problem.n_particles, fx, fy)
+        g = np.empty(self.problem.n_dofs)
+        g[0::2] = self.incidence @ fx
+        g[1::2] = self.incidence @ fy
+        return g
+
+    def kinematics(self, u: np.ndarray, work: tuple | None = None) -> Kinematics:
+        """Bond vectors, lengths and elongations at displacement u (2N,).
+
+        d = d0 + (u_j − u_i) (adding the small difference keeps δ accurate). ``work``: two (M,)
+        buffers that then hold length and δ, with L = sqrt(dx² + dy²) computed in place (the
+        damped dynamics' hot path); without it L = hypot(dx, dy) in fresh arrays (Newton and
+        results). The two lengths differ in the last bit at most; each path keeps the one its
+        stored regression numbers were made with.
+        """
+        p = self.problem
+        vx = self.differences(u[0::2])
+        vy = self.differences(u[1::2])
+        if not p.geometric_nonlinearity:
+            if work is None:
+                delta = self.n0x * vx + self.n0y * vy
+            else:
+                buffer, delta = work
+                np.multiply(self.n0x, vx, out=delta)
+                np.add(delta, np.multiply(self.n0y, vy, out=buffer), out=delta)
+            return Kinematics(vx, vy, p.rest_lengths, delta)
+        vx += self.d0x
+        vy += self.d0y
+        if work is None:
+            length = np.hypot(vx, vy)
+            return Kinematics(vx, vy, length, length - p.rest_lengths)
+        length, delta = work
+        np.multiply(vx, vx, out=length)
+        np.multiply(vy, vy, out=delta)
+        np.add(length, delta, out=length)
+        np.sqrt(length, out=length)
+        np.subtract(length, p.rest_lengths, out=delta)
+        return Kinematics(vx, vy, length, delta)
+
+    def state(self, u: np.ndarray) -> BondState:
+        """:class:`BondState` at displacement u (2N,): δ, length and the force directions."""
+        k = self.kinematics(u)
+        if not self.problem.geometric_nonlinearity:
+            return BondState(delta=k.delta, length=k.length, direction=self.n0)
+        direction = np.empty((len(k.vx), 2))
+        np.divide(k.vx, k.length, out=direction[:, 0])
+        np.divide(k.vy, k.length, out=direction[:, 1])
+        return BondState(delta=k.delta, length=k.length, direction=direction)
+
+
 def bond_state(problem: EquilibriumProblem, u: np.ndarray) -> BondState:
-    i, j = problem.bonds[:, 0], problem.bonds[:, 1]
-    # np.take is several times faster than fancy indexing of (N, 2) rows
-    d0 = np.take(problem.positions, j, axis=0) - np.take(problem.positions, i, axis=0)
-    uu = u.reshape(-1, 2)
-    du = np.take(uu, j, axis=0) - np.take(uu, i, axis=0)
-    if problem.geometric_nonlinearity:
-        d = d0 + du
-        length = np.hypot(d[:, 0], d[:, 1])
-        return BondState(delta=length - problem.rest_lengths, length=length, direction=d / length[:, None])
-    n0 = d0 / problem.rest_lengths[:, None]
-    delta = np.einsum("bk,bk->b", n0, du)
-    return BondState(delta=delta, length=problem.rest_lengths, direction=n0)
+    """:class:`BondState` of ``problem`` at u (builds the geometry; hold a BondGeometry to reuse it)."""
+    return BondGeometry(problem).state(u)
 
 
 def bond_energies(problem: EquilibriumProblem, state: BondState) -> np.ndarray:
@@ -50,21 +153,44 @@ def bond_forces(problem: EquilibriumProblem, state: BondState) -> np.ndarray:
 def scatter_bond_forces(problem: EquilibriumProblem, state: BondState, tension: np.ndarray) -> np.ndarray:
     """(2N,) internal force vector g = ∂U/∂u from bond tensions (kN)."""
     f = tension[:, None] * state.direction  # ∂U_b/∂u_j = +f, ∂U_b/∂u_i = −f
-    n = problem.n_particles
-    g = np.zeros((n, 2))
-    for axis in (0, 1):
-        g[:, axis] = np.bincount(problem.bonds[:, 1], weights=f[:, axis], minlength=n) - np.bincount(
-            problem.bonds[:, 0], weights=f[:, axis], minlength=n
-        )
-    return g.ravel()
+    return scatter_ends(problem.bonds[:, 0], problem.bonds[:, 1], problem.n_particles, f[:, 0], f[:, 1])
 
 
-def grounding_energy(problem: EquilibriumProblem, u: np.ndarray) -> float:
-    """½ k_g |u_f|² of the grounding springs on the free DOFs, kN·mm (0 without them)."""
-    if not problem.grounding_stiffness:
+def scatter_ends(i: np.ndarray, j: np.ndarray, n_particles: int, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
+    """(2N,) Σ over bonds (i, j) of +f at particle j and −f at particle i, by np.bincount."""
+    g = np.empty(2 * n_particles)
+    g[0::2] = np.bincount(j, fx, n_particles) - np.bincount(i, fx, n_particles)
+    g[1::2] = np.bincount(j, fy, n_particles) - np.bincount(i, fy, n_particles)
+    return g
+
+
+def add_grounding_force(problem: EquilibriumProblem, u: np.ndarray, g: np.ndarray,
+                        free_mask: np.ndarray | None = None) -> np.ndarray:
+    """g += k_g u on the free DOFs, in place (the grounding springs' force, kN); returns g.
+
+    ``free_mask`` ((2N,), 1.0 on free DOFs, 0.0 elsewhere) adds k_g (u·mask) over all DOFs
+    instead of indexing the free ones: the same numbers, faster in the dynamics' hot path.
+    """
+    kg = problem.grounding_stiffness
+    if kg:
+        if free_mask is None:
+            free = problem.free_dofs
+            g[free] += kg * u[free]
+        else:
+            g += kg * (u * free_mask)
+    return g
+
+
+def grounding_energy(problem: EquilibriumProblem, u: np.ndarray, free_mask: np.ndarray | None = None) -> float:
+    """½ k_g |u_f|² of the grounding springs on the free DOFs, kN·mm (0 without them).
+
+    ``free_mask`` as in :func:`add_grounding_force` (the same value up to summation order).
+    """
+    kg = problem.grounding_stiffness
+    if not kg:
         return 0.0
-    uf = u[problem.free_dofs]
-    return 0.5 * problem.grounding_stiffness * float(uf @ uf)
+    uf = u[problem.free_dofs] if free_mask is None else u * free_mask
+    return 0.5 * kg * dot(uf, uf)
 
 
 def strain_energy(problem: EquilibriumProblem, u: np.ndarray) -> float:
@@ -80,10 +206,7 @@ def total_potential(problem: EquilibriumProblem, u: np.ndarray) -> float:
 def internal_forces(problem: EquilibriumProblem, u: np.ndarray) -> np.ndarray:
     """(2N,) ∂(strain energy)/∂u, kN, including grounding springs on free DOFs."""
     state = bond_state(problem, u)
-    g = scatter_bond_forces(problem, state, bond_forces(problem, state))
-    if problem.grounding_stiffness:
-        g[problem.free_dofs] += problem.grounding_stiffness * u[problem.free_dofs]
-    return g
+    return add_grounding_force(problem, u, scatter_bond_forces(problem, state, bond_forces(problem, state)))
 
 
 def residual(problem: EquilibriumProblem, u: np.ndarray) -> np.ndarray:

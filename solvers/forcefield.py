@@ -5,8 +5,8 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
+from .bonds import BondGeometry, add_grounding_force, grounding_energy
 from .linalg import dot
 from .problem import EquilibriumProblem
 
@@ -18,25 +18,18 @@ class ForceField:
     """Per-step force and energy evaluation with every index array precomputed.
 
     Works on a flat (2N,) displacement vector. Bond kinematics are those of
-    :mod:`solvers.bonds`, evaluated on x and y components separately, in preallocated
-    (M,) work buffers (a single ForceField is not thread-safe). ``accumulate="sparse"``
-    gathers bond vectors with the (M, N) transposed incidence matrix and scatters bond
-    forces with the (N, M) incidence matrix; ``"bincount"`` uses ``take`` and
-    ``np.bincount``. Sparse is the faster at every size benchmarked
+    :class:`solvers.bonds.BondGeometry`, evaluated on x and y components separately, in
+    preallocated (M,) work buffers (a single ForceField is not thread-safe).
+    ``accumulate="sparse"`` gathers bond vectors with the (M, N) transposed incidence matrix
+    and scatters bond forces with the (N, M) incidence matrix; ``"bincount"`` uses ``take``
+    and ``np.bincount``. Sparse is the faster at every size benchmarked
     (benchmarks/bench_dynamics.py) and the default.
     """
 
     problem: EquilibriumProblem
-    bond_i: np.ndarray  # (M,) first particle of each bond
-    bond_j: np.ndarray  # (M,) second particle
-    d0x: np.ndarray  # (M,) undeformed bond vector i -> j, mm
-    d0y: np.ndarray
-    n0x: np.ndarray  # (M,) undeformed unit bond vector
-    n0y: np.ndarray
+    geometry: BondGeometry
     constrained: np.ndarray  # fixed and prescribed DOFs, whose force is zeroed
     free_mask: np.ndarray  # (2N,) 1.0 on free DOFs, 0.0 elsewhere
-    incidence: sp.csr_matrix | None  # (N, M): +1 at (j, b), −1 at (i, b)
-    incidence_t: sp.csr_matrix | None  # (M, N): row b gives x_j − x_i
     buffers: tuple  # two (M,) work arrays
     accumulate: str
 
@@ -44,84 +37,32 @@ class ForceField:
     def build(cls, problem: EquilibriumProblem, accumulate: str = "sparse") -> "ForceField":
         if accumulate not in ACCUMULATE:
             raise ValueError(f"accumulate={accumulate!r}: allowed {', '.join(ACCUMULATE)}")
-        i = np.ascontiguousarray(problem.bonds[:, 0], dtype=np.intp)
-        j = np.ascontiguousarray(problem.bonds[:, 1], dtype=np.intp)
-        d0 = problem.positions[j] - problem.positions[i]
-        n, m = problem.n_particles, len(i)
-        incidence = incidence_t = None
-        if accumulate == "sparse":
-            bonds = np.arange(m)
-            incidence = sp.csr_matrix(
-                (np.r_[np.ones(m), -np.ones(m)], (np.r_[j, i], np.r_[bonds, bonds])), shape=(n, m)
-            )
-            incidence_t = incidence.T.tocsr()
+        geometry = BondGeometry(problem, incidence=accumulate == "sparse")
         free_mask = np.zeros(problem.n_dofs)
         free_mask[problem.free_dofs] = 1.0
-        return cls(
-            problem=problem, bond_i=i, bond_j=j,
-            d0x=d0[:, 0].copy(), d0y=d0[:, 1].copy(),
-            n0x=d0[:, 0] / problem.rest_lengths, n0y=d0[:, 1] / problem.rest_lengths,
-            constrained=np.asarray(problem.constrained_dofs, dtype=np.intp), free_mask=free_mask,
-            incidence=incidence, incidence_t=incidence_t, buffers=(np.empty(m), np.empty(m)),
-            accumulate=accumulate,
-        )
-
-    def _differences(self, values: np.ndarray) -> np.ndarray:
-        """(M,) values[j] − values[i] for an (N,) array."""
-        if self.incidence_t is not None:
-            return self.incidence_t @ values
-        return values.take(self.bond_j) - values.take(self.bond_i)
-
-    def _scatter(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
-        """(2N,) Σ over bonds of +f at end j and −f at end i."""
-        g = np.empty(self.problem.n_dofs)
-        if self.incidence is not None:
-            g[0::2] = self.incidence @ fx
-            g[1::2] = self.incidence @ fy
-        else:
-            n = self.problem.n_particles
-            i, j = self.bond_i, self.bond_j
-            g[0::2] = np.bincount(j, fx, n) - np.bincount(i, fx, n)
-            g[1::2] = np.bincount(j, fy, n) - np.bincount(i, fy, n)
-        return g
+        m = len(geometry.i)
+        return cls(problem=problem, geometry=geometry,
+                   constrained=np.asarray(problem.constrained_dofs, dtype=np.intp), free_mask=free_mask,
+                   buffers=(np.empty(m), np.empty(m)), accumulate=accumulate)
 
     def _internal(self, u: np.ndarray, with_energy: bool) -> tuple[np.ndarray, float]:
         """(g = ∂U/∂u (2N,), strain energy U or nan) at displacement u."""
-        p = self.problem
-        work, delta = self.buffers
+        p, geometry = self.problem, self.geometry
+        k = geometry.kinematics(u, self.buffers)
         if p.geometric_nonlinearity:
-            dx = self._differences(u[0::2])  # current bond vectors d0 + (u_j − u_i): adding the
-            dy = self._differences(u[1::2])  # small displacement difference keeps δ accurate
-            dx += self.d0x
-            dy += self.d0y
-            np.multiply(dx, dx, out=work)
-            np.multiply(dy, dy, out=delta)
-            np.add(work, delta, out=work)
-            length = np.sqrt(work, out=work)
-            np.subtract(length, p.rest_lengths, out=delta)
-            scale = p.potential.force(delta)
+            scale = p.potential.force(k.delta)
             np.multiply(scale, p.kappa, out=scale)
-            np.divide(scale, length, out=scale)  # tension / current length
-            np.multiply(dx, scale, out=dx)
-            np.multiply(dy, scale, out=dy)
-            g = self._scatter(dx, dy)
+            np.divide(scale, k.length, out=scale)  # tension / current length
+            g = geometry.scatter(np.multiply(k.vx, scale, out=k.vx), np.multiply(k.vy, scale, out=k.vy))
         else:
-            dux = self._differences(u[0::2])
-            duy = self._differences(u[1::2])
-            np.multiply(self.n0x, dux, out=delta)
-            np.multiply(self.n0y, duy, out=work)
-            np.add(delta, work, out=delta)
-            tension = p.potential.force(delta)
+            tension = p.potential.force(k.delta)
             np.multiply(tension, p.kappa, out=tension)
-            g = self._scatter(np.multiply(tension, self.n0x, out=dux), np.multiply(tension, self.n0y, out=duy))
+            g = geometry.scatter(np.multiply(tension, geometry.n0x, out=k.vx),
+                                 np.multiply(tension, geometry.n0y, out=k.vy))
         energy = math.nan
         if with_energy:
-            energy = dot(p.kappa, p.potential.energy(delta))
-        if p.grounding_stiffness:
-            uf = u * self.free_mask
-            g += p.grounding_stiffness * uf
-            if with_energy:
-                energy += 0.5 * p.grounding_stiffness * dot(uf, uf)
+            energy = dot(p.kappa, p.potential.energy(k.delta)) + grounding_energy(p, u, self.free_mask)
+        add_grounding_force(p, u, g, self.free_mask)
         return g, energy
 
     def evaluate(self, u: np.ndarray, with_energy: bool = False) -> tuple[np.ndarray, float]:

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..assembly import TangentAssembler, block_coefficients, needs_projection
-from ..bonds import BondState, bond_state, scatter_bond_forces
+from ..bonds import BondGeometry, BondState, add_grounding_force, grounding_energy, scatter_bond_forces
 from ..linalg import dot
 from ..problem import EquilibriumProblem
 
@@ -36,6 +36,7 @@ class Model:
 
     def __init__(self, problem: EquilibriumProblem, assembler: TangentAssembler, triangle: str):
         self.problem = problem
+        self.geometry = BondGeometry(problem)
         self.assembler = assembler
         self.triangle = triangle
         self.free = problem.free_dofs
@@ -48,15 +49,14 @@ class Model:
         self.force_evaluations = 0
 
     def point(self, u: np.ndarray) -> Point:
-        """Kinematics (solvers.bonds) and Π at u."""
+        """Kinematics (solvers.bonds.BondGeometry, built once per model) and Π at u."""
         t0 = time.perf_counter()
         p = self.problem
         with np.errstate(all="ignore"):  # a collapsed bond (L = 0) gives Π = inf below, not a warning
-            state = bond_state(p, u)
+            state = self.geometry.state(u)
             energies = p.kappa * p.potential.energy(state.delta)
             strain = float(np.sum(energies))
-            uf = u[self.free]
-            grounding = 0.5 * self.kg * dot(uf, uf) if self.kg else 0.0
+            grounding = grounding_energy(p, u)
             work = dot(self.f_ext, u)
             energy = strain + grounding - work
             scale = float(np.sum(np.abs(energies))) + abs(work) + grounding
@@ -73,9 +73,7 @@ class Model:
             p = self.problem
             with np.errstate(all="ignore"):
                 point.tension = p.kappa * p.potential.force(point.state.delta)
-                g = scatter_bond_forces(p, point.state, point.tension)
-            if self.kg:
-                g[self.free] += self.kg * point.u[self.free]
+                g = add_grounding_force(p, point.u, scatter_bond_forces(p, point.state, point.tension))
             point.residual = g - self.f_ext
             self.force_evaluations += 1
             self.seconds_evaluation += time.perf_counter() - t0

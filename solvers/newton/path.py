@@ -5,7 +5,7 @@ import numpy as np
 
 from ..linalg import dot
 from ..problem import EquilibriumProblem
-from ..result import LoadPath
+from ..result import LoadPath, reaction_along_imposed
 from .model import Model, Point
 
 PATH_INCREMENT = 0.1  # largest load increment when a path is traced without path_points
@@ -39,13 +39,12 @@ class PathRecorder:
 
     def _row(self, model: Model, lam: float, point: Point):
         problem = self.problem
-        g = model.residual(point) + problem.applied_forces
+        reaction = reaction_along_imposed(problem, model.residual(point) + problem.applied_forces)
         if self.magnitude is not None:
             displacement = lam * self.magnitude
-            reaction = float(np.sum(g[problem.prescribed_dofs] * np.sign(problem.prescribed_mm)))
-        else:  # force control: displacement along the load, load applied so far
-            displacement, total = _along_load(problem, point.u)
-            reaction = lam * total
+        else:  # force control: displacement along the load, load applied so far (λ Σ|f|)
+            displacement = _along_load(problem, point.u)[0]
+            reaction *= lam
         return (lam, displacement, reaction, point.energy + dot(problem.applied_forces, point.u))
 
     def add(self, model: Model, lam: float, point: Point):
