@@ -20,17 +20,26 @@ def solver_spec(name: str) -> SolverSpec:
         raise SceneError("solver", name, str(error).split(" is ", 1)[1]) from None
 
 
+def solver_settings(scene: Scene, solver: str, **options):
+    """The options object ``solver`` runs with: the scene's [solver.NAME] table, then ``options``."""
+    spec = solver_spec(solver)
+    return spec.options(**{**scene.solver_options(spec.name), **options})
+
+
 def analyze_problem(problem: EquilibriumProblem, scene: Scene, solver: str = "newton",
                     warm_start: np.ndarray | None = None, workspace: Workspace | None = None,
-                    **options) -> EquilibriumResult:
+                    warm_path: np.ndarray | None = None, **options) -> EquilibriumResult:
     """Solve ``problem`` with the scene's settings for ``solver``, overridden by ``options``.
 
-    ``warm_start`` displacements and a ``workspace`` shared by the solves of one scene go to
-    the solvers that take them (the registry says which) and are ignored by the others."""
+    ``warm_start`` / ``warm_path`` displacements and a ``workspace`` shared by the solves of
+    one scene go to the solvers that take them (the registry says which) and are ignored by
+    the others."""
     spec = solver_spec(solver)
     settings = {**scene.solver_options(spec.name), **options}
-    if spec.takes_warm_start:
+    if spec.takes_warm_start and warm_start is not None:
         settings["warm_start"] = warm_start
+    if spec.takes_warm_path and warm_path is not None:
+        settings["warm_path"] = warm_path
     if spec.takes_workspace:
         settings["workspace"] = workspace
     return spec.solve(problem, **settings)

@@ -18,6 +18,7 @@ class OptimizationState:
     chi: np.ndarray  # design to analyse next
     displacements: np.ndarray | None  # (2N,) last equilibrium, the warm start of the next step
     history: list  # one dict per finished step
+    path_states: np.ndarray | None = None  # (levels, 2N) last equilibrium's quasi-static path, the next warm path
 
 
 def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> None:
@@ -25,6 +26,8 @@ def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> N
               "fingerprint": np.array(fingerprint)}
     if state.displacements is not None:
         arrays["displacements"] = state.displacements
+    if state.path_states is not None:
+        arrays["path_states"] = state.path_states
     write_design_npz(path, **arrays)
 
 
@@ -41,4 +44,5 @@ def load_checkpoint(path: Path, fingerprint: str) -> OptimizationState:
             step=int(data["step"]), chi=data["chi"].copy(),
             displacements=data["displacements"].copy() if "displacements" in data else None,
             history=json.loads(str(data["history"])),
+            path_states=data["path_states"].copy() if "path_states" in data else None,
         )

@@ -14,7 +14,7 @@ import numpy as np
 from solvers.assembly import Workspace
 from solvers.result import EquilibriumResult
 
-from .analysis import analyze_problem, solver_spec
+from .analysis import analyze_problem, solver_settings, solver_spec
 from .checkpoint import OptimizationState, load_checkpoint, save_checkpoint
 from .filtering import SensitivityFilter
 from .oc import oc_update
@@ -63,6 +63,9 @@ def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: Eq
         "volume_fraction": float(np.mean(chi)),
         "max_change": change,
         "solver_reason": result.reason,
+        "load_factor": float(result.stats.get("load_factor", 1.0 if result.converged else 0.0)),
+        "stable": result.stable,
+        "snaps": len(result.events),
         "iterations": result.iterations,
         "factorisations": result.factorisations,
         "solver_seconds": result.seconds,
@@ -76,10 +79,12 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
              warm_start: bool = True, max_steps: int | None = None, **solver_options) -> OptimizationResult:
     """Optimise the scene's design by the OC method of the paper (Eq. 5–7).
 
-    Each step solves the equilibrium of the current design with ``solver`` (Newton is
-    warm-started from the previous step unless ``warm_start=False``; damped dynamics
-    restart from the undeformed state as in the paper), computes sensitivities, filters
-    them and updates χ. ``callback(report)`` is called after every step with a
+    Each step solves the equilibrium of the current design with ``solver``, computes
+    sensitivities, filters them and updates χ. Newton follows the quasi-static path
+    (protocol "path"), each load level warm-started from the previous design's state at the
+    same level; with protocol "continuation" it starts at full load from the previous
+    design's state. ``warm_start=False`` solves every design from rest; damped dynamics
+    always restart from the undeformed state, as in the paper. ``callback(report)`` is called after every step with a
     :class:`OptimizationStep` (the history record, the analysed design and its equilibrium). With
     ``checkpoint`` the state is saved atomically after every step; ``resume=True``
     continues from it and ends with exactly the history of an uninterrupted run
@@ -87,7 +92,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     """
     opt = scene.optimization
     spec = solver_spec(solver)
-    warm_start = warm_start and spec.takes_warm_start
+    settings = solver_settings(scene, spec.name, **solver_options)
+    protocol = getattr(settings, "protocol", "ramp")
     steps_cap = opt.max_steps if max_steps is None else int(max_steps)
     lattice = scene.lattice
     target_volume = opt.f * lattice.n_particles
@@ -109,9 +115,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         t0 = time.perf_counter()
         analysed_chi = state.chi
         problem = equilibrium_problem(scene, analysed_chi)
-        warm = state.displacements if warm_start else None
-        result = analyze_problem(problem, scene, solver=spec.name, warm_start=warm, workspace=workspace,
-                                 **solver_options)
+        result = analyze_problem(problem, scene, solver=spec.name, workspace=workspace,
+                                 **_warm(state, warm_start, protocol), **_step_options(settings, solver_options))
         if not result.converged:
             reason = "equilibrium-failed"
             break
@@ -122,7 +127,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         change = float(np.max(np.abs(new_chi - state.chi)))
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
-                                  history=state.history + [record])
+                                  history=state.history + [record], path_states=result.stats.get("path_states"))
         if checkpoint is not None:
             save_checkpoint(checkpoint, state, fingerprint)
         reporter(record)
@@ -135,14 +140,32 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     if reason != "equilibrium-failed":
         # the final design's equilibrium, reached as every step's was (damped dynamics ramp from
         # rest and record their path on the way; Newton's curve is traced separately, see run_output)
-        warm = state.displacements if warm_start else None
-        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=spec.name, warm_start=warm,
-                                workspace=workspace, trace_path=spec.restarts_from_rest, **solver_options)
+        final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=spec.name, workspace=workspace,
+                                trace_path=protocol != "continuation", **_warm(state, warm_start, protocol),
+                                **solver_options)
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,
-        seconds=time.perf_counter() - started, stats={"steps": state.step},
+        seconds=time.perf_counter() - started, stats={"steps": state.step, "protocol": protocol},
     )
+
+
+def _warm(state: OptimizationState, enabled: bool, protocol: str) -> dict:
+    """The warm start the protocol takes from the previous step's equilibrium (none for damped dynamics)."""
+    if not enabled:
+        return {}
+    if protocol == "path":
+        return {"warm_path": state.path_states}
+    if protocol == "continuation":
+        return {"warm_start": state.displacements}
+    return {}
+
+
+def _step_options(settings, solver_options: dict) -> dict:
+    """A step's solver options: the certificate's eigenvalue estimate only where it was asked for."""
+    if "estimate_eigenvalue" in solver_options or not hasattr(settings, "estimate_eigenvalue"):
+        return solver_options
+    return {**solver_options, "estimate_eigenvalue": False}
 
 
 def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], None]:

@@ -231,3 +231,8 @@ class Workspace:
         if name not in self._backends:
             self._backends[name] = make(name)
         return self._backends[name]
+
+    def backend_counters(self, name: str) -> dict:
+        """The counters of backend ``name`` ({} while it has not been made)."""
+        backend = self._backends.get(name)
+        return dict(backend.counters()) if backend is not None else {}

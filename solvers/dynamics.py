@@ -31,6 +31,7 @@ from .linalg import dot
 from .options import is_number, require, require_count, require_optional_positive, require_positive
 from .problem import EquilibriumProblem
 from .result import EquilibriumResult, LoadPath, make_result, reaction_along_imposed
+from .stability import DEFAULT_RELATIVE_TOLERANCE, NOT_CHECKED, certify
 
 PATH_POINTS = 50  # load-path samples along the ramp when trace_path=True
 
@@ -53,6 +54,9 @@ class DampedOptions:
     max_steps: int | None = None  # None: 10^6 plus twice the nominal ramp length
     callback_every: int = 1000  # steps between callback calls
     accumulate: str = "sparse"  # force accumulation: "sparse" incidence product or "bincount"
+    certify: bool = True  # stability certificate of the final state (solvers.stability)
+    estimate_eigenvalue: bool = True  # ... with its smallest eigenvalue and mode
+    certificate_tolerance: float = DEFAULT_RELATIVE_TOLERANCE  # eigenvalues below −this × max K_ii: unstable
 
     def __post_init__(self):
         require_positive(self, "dt", "dmax", "rate")
@@ -64,6 +68,7 @@ class DampedOptions:
         require(self, "max_steps", self.max_steps is None or (isinstance(self.max_steps, int)
                                                               and self.max_steps >= 0), "must be None or >= 0")
         require(self, "accumulate", self.accumulate in ACCUMULATE, f"is unknown; allowed: {', '.join(ACCUMULATE)}")
+        require_positive(self, "certificate_tolerance")
 
 
 # --- the imposed-displacement ramp ------------------------------------------------------
@@ -316,7 +321,11 @@ def run(problem: EquilibriumProblem, integrator: Integrator, opts: DampedOptions
             "dt_final_us": getattr(state, "dt", dt_used),
         }
         force_evaluations = count.force_evaluations + getattr(state, "extra_force_evaluations", 0)
+        certificate = NOT_CHECKED
+        if opts.certify and reason != "non-finite":
+            certificate = certify(problem, u, estimate_eigenvalue=opts.estimate_eigenvalue,
+                                  relative_tolerance=opts.certificate_tolerance)
         result = make_result(problem, u, reason == "converged", reason, stats, path, iterations=count.steps,
-                             force_evaluations=force_evaluations)
+                             force_evaluations=force_evaluations, certificate=certificate, protocol="ramp")
     result.seconds = time.perf_counter() - started
     return result

@@ -18,7 +18,8 @@ class SolverSpec:
     name: str
     solve: Callable  # solve(problem, options=None, **per_call_and_overrides) -> EquilibriumResult
     options_type: type
-    takes_warm_start: bool  # accepts warm_start= (displacements of a neighbouring design)
+    takes_warm_start: bool  # accepts warm_start= (displacements of a neighbouring design at full load)
+    takes_warm_path: bool  # accepts warm_path= (a neighbouring design's states at the path's load levels)
     takes_workspace: bool  # accepts workspace= (a solvers.assembly.Workspace shared by one scene's solves)
     restarts_from_rest: bool  # every analysis ramps the load from the undeformed state (the paper's protocol)
     takes_path_points: bool  # accepts path_points= (load factors to record the load path at)
@@ -34,11 +35,13 @@ class SolverSpec:
 
 
 SOLVERS = {
-    "newton": SolverSpec("newton", newton.solve, newton.NewtonOptions, takes_warm_start=True, takes_workspace=True,
+    "newton": SolverSpec("newton", newton.solve, newton.NewtonOptions, takes_warm_start=True, takes_warm_path=True,
+                         takes_workspace=True,
                          restarts_from_rest=False, takes_path_points=True, summary="sparse incremental Newton–Raphson (CHOLMOD)"),
-    "fire": SolverSpec("fire", fire.solve, fire.FireOptions, takes_warm_start=False, takes_workspace=False,
+    "fire": SolverSpec("fire", fire.solve, fire.FireOptions, takes_warm_start=False, takes_warm_path=False,
+                       takes_workspace=False,
                        restarts_from_rest=True, takes_path_points=False, summary="FIRE 2.0 damped dynamics, the paper's ramp"),
-    "quickmin": SolverSpec("quickmin", quickmin.solve, quickmin.QuickMinOptions, takes_warm_start=False,
+    "quickmin": SolverSpec("quickmin", quickmin.solve, quickmin.QuickMinOptions, takes_warm_start=False, takes_warm_path=False,
                            takes_workspace=False, restarts_from_rest=True, takes_path_points=False,
                            summary="quick-min damped dynamics, the original DETO code's scheme"),
 }

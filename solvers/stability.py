@@ -54,7 +54,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -65,7 +65,7 @@ from .linalg import Cholmod, NotPositiveDefinite
 from .problem import EquilibriumProblem
 
 DEFAULT_RELATIVE_TOLERANCE = 1e-8  # × the largest diagonal entry of the true tangent
-DENSE_LIMIT = 400  # free DOFs up to which the smallest eigenpair comes from a dense eigh
+DENSE_LIMIT = 64  # free DOFs up to which the smallest eigenpair comes from a dense eigh
 LLT_BACKEND = "cholmod-certificate"
 LDLT_BACKEND = "cholmod-certificate-ldlt"
 KRYLOV_STEPS = 20  # solves of the smallest-eigenpair estimate above DENSE_LIMIT
@@ -88,9 +88,9 @@ class StabilityCertificate:
     stable: bool | None
     negative_eigenvalues: int | None
     min_eigenvalue: float | None
-    mode: np.ndarray | None
-    tolerance: float
-    method: str
+    mode: np.ndarray | None = field(repr=False)
+    tolerance: float = 0.0
+    method: str = "not-checked"
     seconds: float = 0.0
 
     def to_dict(self) -> dict:
@@ -123,6 +123,9 @@ class _LDLt:
         self._pattern = None
         self.factorisations = 0
         self.analyses = 0
+
+    def counters(self) -> dict:
+        return {"factorisations": self.factorisations, "analyses": self.analyses, "solves": 0}
 
     def pivots(self, matrix: sp.csc_matrix, shift: float) -> np.ndarray:
         """D of the LDLᵀ of matrix + shift·I; NotPositiveDefinite only on an exactly zero pivot."""

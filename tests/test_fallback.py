@@ -12,13 +12,13 @@ def problem(three_support_top):
 
 @pytest.fixture(scope="module")
 def reference(problem):
-    res = newton.solve(problem, fallback=None)
+    res = newton.solve(problem, protocol="continuation", fallback=None)
     assert res.converged and res.reason == "converged" and "fallback" not in res.stats
     return res
 
 
 def test_forced_fallback_matches_plain_newton(problem, reference):
-    res = newton.solve(problem, max_iterations=2, fallback_options={"rate": 1e-3})
+    res = newton.solve(problem, protocol="continuation", max_iterations=2, fallback_options={"rate": 1e-3})
     assert res.converged and res.reason == "converged-after-fallback"
     info = res.stats["fallback"]
     assert info["newton_reason"] == "max-iterations" and info["fire_steps"] > 0
@@ -31,7 +31,7 @@ def test_forced_fallback_matches_plain_newton(problem, reference):
 
 def test_fallback_continues_from_a_partly_loaded_state(problem, reference):
     """Newton's budget runs out after the first increment; FIRE takes the remaining load from there."""
-    res = newton.solve(problem, initial_increment=0.1, max_increment=0.1, max_iterations=10,
+    res = newton.solve(problem, protocol="continuation", initial_increment=0.1, max_increment=0.1, max_iterations=10,
                        fallback_options={"rate": 1e-3}, trace_path=True)
     info = res.stats["fallback"]
     assert info["newton_reason"] == "max-iterations"
@@ -45,11 +45,11 @@ def test_fallback_continues_from_a_partly_loaded_state(problem, reference):
 
 
 def test_fallback_off_reports_newton_failure(problem):
-    res = newton.solve(problem, max_iterations=2, fallback=None)
+    res = newton.solve(problem, protocol="continuation", max_iterations=2, fallback=None)
     assert not res.converged and res.reason == "max-iterations"
     assert np.all(np.isfinite(res.displacements))
 
 
 def test_unknown_fallback_is_an_error(problem):
     with pytest.raises(ValueError, match="fallback = 'lbfgs'"):
-        newton.solve(problem, fallback="lbfgs")
+        newton.solve(problem, protocol="continuation", fallback="lbfgs")

@@ -15,8 +15,8 @@ import pytest
 from deto_newton.cli import main
 
 STORED = Path(__file__).parent / "data" / "main_job_continuation"
-# Extra CLI arguments that select the protocol the stored copy was made with (today the default).
-CONTINUATION_ARGS: list[str] = []
+# The CLI arguments that select the protocol the stored copy was made with (the default is "path").
+CONTINUATION_ARGS: list[str] = ["--set", "solver.newton.protocol=continuation"]
 TIMINGS = ("solver_seconds", "seconds")  # wall-clock columns: never reproducible
 TEXT_COLUMNS = ("solver_reason",)
 RTOL, ATOL = 1e-12, 1e-15

@@ -153,7 +153,9 @@ def test_large_rigid_rotation_costs_no_energy_only_with_geometric_nonlinearity(n
     rotation = [[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]]
     lat = build_lattice(8, 7)
     on = affine_problem(lat, rotation, name, geometric_nonlinearity=True)
-    result = newton.solve(on)
+    # one full-load increment: the quasi-static path would interpolate the rotation's displacements
+    # linearly in λ, a strained (shrunk) body on the way, and a weak one buckles there
+    result = newton.solve(on, protocol="continuation")
     assert_equilibrium(result, on)
     assert result.energy <= 1e-20 * K0
     assert np.allclose(result.elongations, 0.0, atol=1e-10)
@@ -161,7 +163,7 @@ def test_large_rigid_rotation_costs_no_energy_only_with_geometric_nonlinearity(n
     assert np.allclose(result.displacements, expected, atol=1e-9)
     # small-displacement theory sees (R − I) as the strain −½ I: every bond shortened by D/2
     off = affine_problem(lat, rotation, name, geometric_nonlinearity=False)
-    result_off = newton.solve(off)
+    result_off = newton.solve(off, protocol="continuation")
     assert_equilibrium(result_off, off)
     assert np.allclose(result_off.elongations, -0.5, atol=1e-8)
     pot = off.potential
@@ -177,13 +179,15 @@ def test_compressed_pair_buckles_to_zero_energy_and_names_the_soft_dof():
         positions=[[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], bonds=[[0, 1], [1, 2]], rest_lengths=[1.0, 1.0],
         kappa=[1.0, 1.0], potential=get_potential("lin", K0, A), fixed_dofs=[0, 1, 5], prescribed_dofs=[4],
         prescribed_mm=[-2 * c])
-    straight = newton.solve(problem)
+    straight = newton.solve(problem, protocol="continuation")
     assert_equilibrium(straight, problem)
     assert np.allclose(straight.elongations, -c) and straight.displacements[1, 1] == 0
     assert straight.stats["final_tangent"] != "true"
     assert straight.stats["last_failed_dof"]["particle"] == 1
     assert straight.stats["last_failed_dof"]["direction"] == "y"
-    buckled = newton.solve(problem, escape_saddles=3)
+    assert straight.stable is False and straight.certificate.negative_eigenvalues == 1
+    assert abs(straight.certificate.mode[3]) == 1.0  # the unstable mode: the middle particle sideways
+    buckled = newton.solve(problem, escape_saddles=3, protocol="continuation")
     assert_equilibrium(buckled, problem)
     assert buckled.energy <= 1e-18 and buckled.stats["saddle_escapes"] >= 1
     assert np.isclose(abs(buckled.displacements[1, 1]), np.sqrt(1 - (1 - c) ** 2), rtol=1e-8)
@@ -247,9 +251,12 @@ def test_load_path_only_when_asked_and_at_the_requested_points(three_support_top
     half = newton.solve(three_support_top(20, 8, "weak", imposed_mm=-0.2)[0])
     assert np.isclose(path.energy[2], half.energy, rtol=1e-7)
     # without path_points: every converged increment, increments of at most 0.1
-    every = newton.solve(problem, trace_path=True, initial_increment=0.25, grow=1.0)
+    every = newton.solve(problem, trace_path=True, initial_increment=0.25, grow=1.0, protocol="continuation")
     assert np.allclose(every.path.load_factor, np.linspace(0.1, 1.0, 10))
     assert np.isclose(every.energy, traced.energy, rtol=1e-8)
+    # the quasi-static path records every load level of its grid
+    levels = newton.solve(problem, trace_path=True, path_increment=0.125)
+    assert np.allclose(levels.path.load_factor, np.linspace(0.125, 1.0, 8)) and levels.protocol == "path"
 
 
 def test_linear_load_path_scales_without_extra_solves(three_support_top):
@@ -277,7 +284,7 @@ def test_default_case_converges_to_1e_10_and_reuses_the_pattern(three_support_to
     problem, scene = three_support_top()
     lat = scene.lattice
     workspace = assembly.Workspace(problem)
-    result = newton.solve(problem, workspace=workspace)
+    result = newton.solve(problem, workspace=workspace, protocol="continuation")
     assert_equilibrium(result, problem)
     s = result.stats
     assert s["analyses"] == 1 and result.iterations <= 15
@@ -287,15 +294,16 @@ def test_default_case_converges_to_1e_10_and_reuses_the_pattern(three_support_to
     # next design: same pattern, no new symbolic analysis; a warm start needs few factorisations
     chi = 0.3 + 0.01 * np.sin(lat.positions[:, 0] / 7.0)
     other = problem.with_kappa(bond_penalty(chi, lat.bonds, scene.optimization.p))
-    warm = newton.solve(other, warm_start=result.displacements, workspace=workspace)
-    cold = newton.solve(other)
+    warm = newton.solve(other, warm_start=result.displacements, workspace=workspace, protocol="continuation")
+    cold = newton.solve(other, protocol="continuation")
     assert cold.stats["analyses"] == 1  # no workspace: its own pattern and symbolic analysis
     assert_equilibrium(warm, other)
     assert warm.stats["analyses"] == 0 and warm.stats["warm_start"] == "used"
     assert warm.factorisations < cold.factorisations
     assert np.isclose(warm.energy, cold.energy, rtol=1e-8)
     # re-solving the same design from its own solution: nothing to do
-    again = newton.solve(problem, warm_start=result.displacements, workspace=workspace)
+    again = newton.solve(problem, warm_start=result.displacements, workspace=workspace,
+                         protocol="continuation")
     assert again.factorisations <= 1 and again.converged
 
 
@@ -314,10 +322,10 @@ def test_monitor_callback_and_log(capsys, three_support_top):
 
 def test_reasons_when_giving_up_are_explicit_and_never_nan(three_support_top):
     problem, _ = three_support_top(20, 8, "weak_c", imposed_mm=-2.0)
-    out = newton.solve(problem, max_iterations=3, fallback=None)
+    out = newton.solve(problem, max_iterations=3, fallback=None, protocol="continuation")
     assert not out.converged and out.reason == "max-iterations"
     assert out.stats["load_factor"] < 1 and np.all(np.isfinite(out.displacements))
-    strict = newton.solve(problem, adaptive_increments=False, max_increment_iterations=2, stall_iterations=0,
+    strict = newton.solve(problem, protocol="continuation", adaptive_increments=False, max_increment_iterations=2, stall_iterations=0,
                           fallback=None)
     assert not strict.converged and strict.reason == "max-increment-iterations"
     with pytest.raises(TypeError, match=r"unknown option.*'tolerance'"):
@@ -390,9 +398,9 @@ def test_slender_column_that_buckles_gives_up_at_max_iterations(three_support_to
 
 def test_a_failing_warm_start_restarts_cold_after_warm_iterations(three_support_top):
     problem, _ = three_support_top(20, 8, "weak")
-    cold = newton.solve(problem, fallback=None)
+    cold = newton.solve(problem, fallback=None, protocol="continuation")
     far = np.random.default_rng(3).normal(0.0, 0.2, problem.n_dofs)  # nothing like the solution
-    res = newton.solve(problem, warm_start=far, warm_iterations=2, fallback=None)
+    res = newton.solve(problem, warm_start=far, warm_iterations=2, fallback=None, protocol="continuation")
     assert res.converged and res.stats["warm_start"] == "failed, restarted cold"
     assert res.iterations <= cold.iterations + 3  # 2 wasted, then the cold solve
     assert res.energy == pytest.approx(cold.energy, rel=1e-10)

@@ -363,9 +363,10 @@ def test_void_heavy_small_design_is_stable_against_dense(small_main_job):
 
 @pytest.fixture(scope="module")
 def main_job():
-    """The main job (case 1, 90 × 30, weak, u = 0.4 mm) optimised to convergence (~3 s)."""
+    """The main job (case 1, 90 × 30, weak, u = 0.4 mm) optimised to convergence with the
+    full-load continuation (~3 s): the issue's table design and its 1.35914 kN·mm state."""
     scene = dn.load_case("three_support_top", material="weak")
-    opt = dn.optimize(scene, progress=False)
+    opt = dn.optimize(scene, progress=False, protocol="continuation")
     assert opt.converged and opt.equilibrium.converged
     return scene, opt
 

@@ -32,7 +32,10 @@ failed_factorisations, analyses (symbolic), final_tangent ("true", "partial", "p
 (0 < τ < 1), shifted_steps, failed_true_tangents, last_failed_dof (particle and direction
 of the last failed factorisation), linear_solver, warm_start ("none", "used", "failed,
 restarted cold"), seconds_{assembly, evaluation, factorisation, solve}, criterion,
-residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback.
+residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback,
+certificate_factorisations and certificate_solves (the stability certificates' work, not in
+the result's factorisations / solves), path_states ((levels, 2N), protocol "path": the
+states at the path's load levels, a neighbouring design's warm_path).
 """
 from __future__ import annotations
 
@@ -50,7 +53,7 @@ __all__ = ["IterationRecord", "NewtonOptions", "PATH_INCREMENT", "default_atol",
 
 
 def solve(problem: EquilibriumProblem, options: NewtonOptions | None = None, *, workspace: Workspace | None = None,
-          warm_start=None, trace_path: bool = False, path_points=None, callback=None, log=False,
+          warm_start=None, warm_path=None, trace_path: bool = False, path_points=None, callback=None, log=False,
           fallback_options: dict | None = None, **overrides) -> EquilibriumResult:
     """Static equilibrium of ``problem`` by sparse (projected) Newton–Raphson.
 
@@ -58,7 +61,9 @@ def solve(problem: EquilibriumProblem, options: NewtonOptions | None = None, *, 
     (``solve(problem, rtol=1e-8)``). Per call: ``workspace`` (a
     :class:`solvers.assembly.Workspace` of the problem's pattern, shared by the solves of one
     scene: one assembler, one symbolic factorisation); ``warm_start`` ((2N,) or (N, 2)
-    displacements of a neighbouring design at full load); ``trace_path`` and ``path_points``
+    displacements of a neighbouring design at full load, protocol "continuation"); ``warm_path``
+    ((n_levels, 2N) states of a neighbouring design at the path's load levels, protocol "path":
+    ``result.stats["path_states"]`` of its solve); ``trace_path`` and ``path_points``
     (load factors in [0, 1]; None: every converged increment, increments then at most
     PATH_INCREMENT) for ``result.path``; ``callback(IterationRecord)`` after each iteration
     (returning True stops); ``log`` (True: one line per iteration on stdout; a callable gets
@@ -66,5 +71,6 @@ def solve(problem: EquilibriumProblem, options: NewtonOptions | None = None, *, 
     """
     opts = resolve(NewtonOptions, "newton", options, overrides)
     return solve_with_fallback(problem, opts, workspace=workspace, fallback_options=fallback_options,
-                               trace_path=trace_path, warm_start=warm_start, path_points=path_points,
+                               trace_path=trace_path, warm_start=warm_start, warm_path=warm_path,
+                               path_points=path_points,
                                callback=callback, log=log)

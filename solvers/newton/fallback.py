@@ -40,7 +40,7 @@ def solve_with_fallback(problem: EquilibriumProblem, opts: NewtonOptions, *, wor
     defaults = NewtonOptions()
     polish = replace(opts, **{name: getattr(defaults, name) for name in (
         "max_iterations", "max_increment_iterations", "warm_iterations", "initial_increment", "min_increment",
-        "max_increment", "adaptive_increments")})
+        "max_increment", "adaptive_increments")}, protocol="continuation")
     polished = newton_solve(problem, polish, workspace=workspace, warm_start=dynamics.displacements,
                             callback=call.get("callback"), log=call.get("log", False))
     record = {"newton_reason": first.reason, "newton_iterations": first.iterations,

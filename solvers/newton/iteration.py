@@ -56,6 +56,7 @@ class Context:
     max_step: float  # mm
     counts: Counts = field(default_factory=Counts)
     convergence: Convergence | None = None
+    iteration_limit: int | None = None  # counts.iterations at which to stop (None: options.max_iterations)
 
 
 def check_convergence(ctx: Context, point: Point, decrement: float) -> tuple[float, float, float]:
@@ -104,8 +105,10 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
             continue
         if iteration == budget:
             break
-        if counts.iterations >= opts.max_iterations:
-            raise Failure("max-iterations", f"{opts.max_iterations} iterations in total")
+        limit = opts.max_iterations if ctx.iteration_limit is None else ctx.iteration_limit
+        if counts.iterations >= limit:
+            raise Failure("max-iterations", f"{opts.max_iterations} iterations in total"
+                          if ctx.iteration_limit is None else "the load level's iteration budget is spent")
         counts.iterations += 1
         asm0, fac0, sol0 = model.seconds_assembly, lin.seconds_factorisation, lin.seconds_solve
         chord = lin.reusable and reuses < opts.max_reuse and iteration > 0 and contraction <= opts.reuse_below

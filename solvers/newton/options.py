@@ -3,20 +3,36 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..stability import DEFAULT_RELATIVE_TOLERANCE
 from ..options import (require, require_bool, require_count, require_fraction, require_optional_positive,
                        require_positive)
 
 FALLBACKS = ("fire", None)
+PROTOCOLS = ("path", "continuation")
 
 
 @dataclass(frozen=True)
 class NewtonOptions:
-    """Settings of :func:`solvers.newton.solve` (units: kN, mm; fractions are dimensionless)."""
+    """Settings of :func:`solvers.newton.solve` (units: kN, mm; fractions are dimensionless).
 
+    ``protocol="path"`` (default) follows the quasi-static path (DESIGN.md, "Which
+    equilibrium"): load levels λ = k·path_increment, each converged and certified, a loss of
+    stability located by bisection to ``locate_tolerance`` and the snap taken along the
+    unstable mode. ``"continuation"`` is plain incremental loading (a warm start: one full-load
+    increment from a neighbouring design's state), certified only at the end.
+    """
+
+    protocol: str = "path"  # "path" or "continuation"
+    path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
+    locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
+    snap_iterations: int = 1000  # Newton iterations allowed to settle after a snap
+    certify: bool = True  # stability certificate of the final state (the path certifies every level)
+    estimate_eigenvalue: bool = True  # the certificate's smallest eigenvalue and mode (inertia alone: False)
+    certificate_tolerance: float = DEFAULT_RELATIVE_TOLERANCE  # eigenvalues below −this × max K_ii: unstable
     rtol: float = 1e-10  # residual tolerance relative to the force scale
     atol: float | None = None  # absolute residual floor, kN (None: solvers.newton.default_atol)
     etol: float = 1e-8  # energy the last step left to gain, relative to the energy scale
-    max_iterations: int = 500  # Newton iterations in total, over all increments
+    max_iterations: int = 500  # Newton iterations in total (path: per load level), over all increments
     warm_iterations: int = 60  # a warm start that has not converged in this many iterations restarts cold
     max_increment_iterations: int = 150  # Newton iterations per increment before it is cut
     stall_iterations: int = 0  # > 0: cut an increment whose residual has not dropped 10 % in this many ...
@@ -52,3 +68,8 @@ class NewtonOptions:
         require_bool(self, "adaptive_increments", "clip_particles")
         require(self, "min_increment", self.min_increment <= self.max_increment, "must be <= max_increment")
         require(self, "fallback", self.fallback in FALLBACKS, "is unknown; allowed: 'fire' or None")
+        require(self, "protocol", self.protocol in PROTOCOLS, f"is unknown; allowed: {', '.join(PROTOCOLS)}")
+        require_positive(self, "path_increment", "locate_tolerance", "certificate_tolerance")
+        require(self, "path_increment", self.path_increment <= 1, "must be <= 1")
+        require_count(self, "snap_iterations")
+        require_bool(self, "certify", "estimate_eigenvalue")

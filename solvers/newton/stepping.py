@@ -16,6 +16,9 @@ from ..assembly import Workspace, tangent_product
 from ..linalg import get_linear_solver
 from ..problem import EquilibriumProblem
 from ..result import make_result
+from ..stability import LDLT_BACKEND, LLT_BACKEND, NOT_CHECKED, StabilityCertificate, certify
+
+CERTIFICATE_BACKENDS = (LLT_BACKEND, LDLT_BACKEND)
 from .events import Failure, Monitor
 from .iteration import Context, check_convergence, iterate
 from .linesearch import cap_factor, largest_nodal
@@ -56,6 +59,7 @@ class Session:
         self.workspace = workspace if workspace is not None else Workspace(problem)
         self.backend, assembler = _backend_and_assembler(problem, opts.linear_solver, self.workspace)
         self.counters0 = dict(self.backend.counters())
+        self.certificate_counters0 = {name: self.workspace.backend_counters(name) for name in CERTIFICATE_BACKENDS}
         model = Model(problem, assembler, self.backend.triangle)
         monitor = Monitor(callback, log)
         lin = Linearisation(model, self.backend, monitor)
@@ -68,8 +72,21 @@ class Session:
         self.path = PathRecorder(problem, path_points) if trace_path else None
         self.extras = {"warm_start": "none"}
 
-    def finish(self, u, converged, reason, load_factor, **extra):
-        """The EquilibriumResult at displacements ``u``, with the counters of this solve."""
+    def certify(self, u, estimate_eigenvalue: bool | None = None) -> StabilityCertificate:
+        """Stability certificate of state ``u`` (the workspace keeps its symbolic analyses)."""
+        estimate = self.opts.estimate_eigenvalue if estimate_eigenvalue is None else estimate_eigenvalue
+        self.ctx.counts.stability_checks += 1
+        return certify(self.problem, u, workspace=self.workspace, estimate_eigenvalue=estimate,
+                       relative_tolerance=self.opts.certificate_tolerance)
+
+    def finish(self, u, converged, reason, load_factor, *, certificate: StabilityCertificate | None = None,
+               protocol: str = "continuation", events: tuple = (), **extra):
+        """The EquilibriumResult at displacements ``u``, with the counters of this solve.
+
+        The state is certified here unless ``certificate`` is given or ``opts.certify`` is off.
+        """
+        if certificate is None:
+            certificate = self.certify(u) if self.opts.certify and np.all(np.isfinite(u)) else NOT_CHECKED
         ctx, backend = self.ctx, self.backend
         model, lin = ctx.model, ctx.lin
         counters = backend.counters()
@@ -91,16 +108,36 @@ class Session:
             stats.update(criterion=stats.get("criterion", last.criterion), residual_norm=last.residual_norm,
                          force_scale=last.force_scale, tolerance=last.tolerance,
                          relative_residual=last.relative_residual, energy_decrement=last.energy_decrement)
+        work = self._certificate_counters()
+        stats.update(certificate_factorisations=work["factorisations"], certificate_solves=work["solves"])
         return make_result(self.problem, u, converged, reason, stats, self.path.result() if self.path else None,
                            iterations=counts.iterations, force_evaluations=model.force_evaluations,
                            factorisations=done["factorisations"], solves=done["solves"],
-                           seconds=time.perf_counter() - self.t_start)
+                           seconds=time.perf_counter() - self.t_start, certificate=certificate, protocol=protocol,
+                           events=tuple(events))
+
+    def _certificate_counters(self) -> dict:
+        """Factorisations and solves of the certificate's backends during this solve."""
+        total = {"factorisations": 0, "solves": 0}
+        for name, start in self.certificate_counters0.items():
+            now = self.workspace.backend_counters(name)
+            for key in total:
+                total[key] += now.get(key, 0) - start.get(key, 0)
+        return total
 
 
 def newton_solve(problem: EquilibriumProblem, opts: NewtonOptions, *, workspace: Workspace | None = None,
-                 warm_start=None, trace_path: bool = False, path_points=None, callback=None, log=False):
-    """Static equilibrium of ``problem`` by incremental (projected) Newton, without fallback."""
-    session = Session(problem, opts, workspace, trace_path, path_points, callback, log, warm_start is not None)
+                 warm_start=None, warm_path=None, trace_path: bool = False, path_points=None, callback=None,
+                 log=False):
+    """Static equilibrium of ``problem`` by incremental (projected) Newton, without fallback:
+    the quasi-static path (``opts.protocol == "path"``) or plain continuation."""
+    if opts.protocol == "path" and warm_start is not None:
+        raise ValueError("warm_start is a full-load continuation from a neighbouring design: use "
+                         "protocol='continuation', or warm_path= (its states at the path's load levels)")
+    if opts.protocol != "path" and warm_path is not None:
+        raise ValueError("warm_path belongs to protocol='path'")
+    session = Session(problem, opts, workspace, trace_path, path_points, callback, log,
+                      warm_start is not None or warm_path is not None)
     ctx, path, finish = session.ctx, session.path, session.finish
     model, lin, monitor = ctx.model, ctx.lin, ctx.monitor
     extras = session.extras
@@ -113,8 +150,12 @@ def newton_solve(problem: EquilibriumProblem, opts: NewtonOptions, *, workspace:
         return finish(u, True, "converged", 1.0, criterion="no-free-dofs")
     if problem.is_linear:
         return _solve_linear(ctx, path, finish)
-
     has_load = bool(np.any(problem.prescribed_mm != 0)) or problem.has_applied_forces
+    if opts.protocol == "path" and has_load:
+        from .quasistatic import follow_path  # quasistatic.py builds on this module's Session
+
+        return follow_path(session, warm_path)
+
     max_increment = float(opts.max_increment)
     if trace_path and path_points is None:  # a curve: every increment, at most PATH_INCREMENT
         max_increment = min(max_increment, PATH_INCREMENT)
@@ -138,10 +179,10 @@ def newton_solve(problem: EquilibriumProblem, opts: NewtonOptions, *, workspace:
         counts.increment_attempts = attempt
         try:
             if warm_now:
-                start = _warm_point(problem, model, warm)
+                start = warm_point(problem, model, warm)
                 extras["warm_start"] = "used"
             else:
-                start = _predict(ctx, history, target)
+                start = predict(ctx, history, target)
             budget = opts.warm_iterations if warm_now else opts.max_increment_iterations
             point, iterations = iterate(ctx, start, target, attempt, int(budget))
         except Failure as failure:
@@ -192,20 +233,24 @@ def _solve_linear(ctx: Context, path: PathRecorder | None, finish):
     if path:
         path.scaled(model, u)
     ctx.counts.increments = 1
-    return finish(u, True, "converged", 1.0, criterion="linear-solve")
+    # the tangent is constant and its LLᵀ just succeeded: positive definite, every state stable
+    proven = StabilityCertificate(stable=True, negative_eigenvalues=0, min_eigenvalue=None, mode=None,
+                                  method="factorisation")
+    return finish(u, True, "converged", 1.0, criterion="linear-solve", protocol="linear", certificate=proven)
 
 
-def _warm_point(problem: EquilibriumProblem, model: Model, warm) -> Point:
+def warm_point(problem: EquilibriumProblem, model: Model, warm, load_factor: float = 1.0) -> Point:
+    """The start at ``load_factor`` from warm displacements: free DOFs from ``warm``, the rest imposed."""
     warm = np.asarray(warm, dtype=float).ravel()
     if warm.shape != (problem.n_dofs,):
         raise ValueError(f"warm_start must have {problem.n_dofs} entries (2N displacements), got {warm.shape}")
-    u = problem.imposed_displacements(1.0)
+    u = problem.imposed_displacements(load_factor)
     u[model.free] = np.where(np.isfinite(warm[model.free]), warm[model.free], 0.0)
     point = model.point(u)
-    return point if point.finite else model.point(problem.imposed_displacements(1.0))
+    return point if point.finite else model.point(problem.imposed_displacements(load_factor))
 
 
-def _predict(ctx: Context, history, target: float) -> Point:
+def predict(ctx: Context, history, target: float) -> Point:
     """Start of an increment: the lowest-Π of tangent predictor, secant extrapolation, plain state.
 
     The tangent predictor solves K_ff Δu_f = −K_fp Δu_p + Δλ f_f with the tangent of the last

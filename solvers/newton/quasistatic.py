@@ -1,0 +1,206 @@
+"""The quasi-static path: the load applied from rest in levels, every level certified stable,
+a loss of stability located by bisection on λ and the snap taken along the unstable mode.
+
+This is the project's definition of a scene's equilibrium (DESIGN.md, "Which equilibrium"):
+the limit of path-following Newton as the increment goes to zero. Between grid levels
+λ_k = k·path_increment a level that does not converge is approached in halved sub-increments.
+A level whose converged state is unstable (the true tangent has an eigenvalue below
+−tolerance) is bisected against the last stable state down to ``locate_tolerance``; at the
+first unstable load factor the structure leaves its branch along the mode of the smallest
+eigenvalue (the direction that lowers Π; + on a tie, so a symmetric scene chooses
+deterministically) and is minimised at fixed load into the stable state it falls into,
+recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a neighbouring
+design at the same levels, as the optimiser keeps them) starts each level close to its answer.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..result import SnapEvent
+from .events import Failure
+from .iteration import iterate
+from .linesearch import largest_nodal
+from .model import Point
+from .stepping import Session, predict, warm_point
+
+MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
+MOVED_PARTICLES = 10  # particles listed per snap event
+
+
+def path_levels(path_increment: float) -> np.ndarray:
+    """The load levels λ_k = k/n, n = ceil(1/path_increment), of the path's grid."""
+    n = max(1, math.ceil(1.0 / path_increment - 1e-9))
+    return np.arange(1, n + 1) / n
+
+
+def follow_path(session: Session, warm_path=None):
+    """The end of the quasi-static path of the session's problem, as an EquilibriumResult.
+
+    ``warm_path``: (n_levels, 2N) displacements of a neighbouring design at the same levels.
+    ``result.stats["path_states"]`` holds this solve's (n_levels, 2N) states for the next one.
+    """
+    ctx, problem, opts = session.ctx, session.problem, session.opts
+    model = ctx.model
+    levels = path_levels(opts.path_increment)
+    warm = _check_warm_path(warm_path, levels, problem.n_dofs)
+    events, states = [], []
+    lam, point = 0.0, model.point(problem.imposed_displacements(0.0))
+    history = [(0.0, point.u)]
+    certificate = None
+    if session.path:
+        session.path.start()
+    for k, target in enumerate(levels):
+        try:
+            lam, point, certificate, history = _advance(session, lam, point, history, float(target),
+                                                        None if warm is None else warm[k], events)
+        except Failure as failure:
+            reason = "min-increment" if failure.reason not in ("max-iterations", "callback") else failure.reason
+            return session.finish(point.u, False, reason, lam, certificate=certificate, protocol="path",
+                                  events=events, last_increment_failure=failure.reason,
+                                  path_states=np.array(states) if states else None)
+        states.append(point.u.copy())
+        if session.path:
+            session.path.add(model, lam, point)
+    final = certificate
+    if opts.estimate_eigenvalue and final is not None and final.min_eigenvalue is None:
+        final = session.certify(point.u, estimate_eigenvalue=True)
+    return session.finish(point.u, True, "converged", 1.0, certificate=final, protocol="path", events=events,
+                          path_states=np.array(states))
+
+
+def _check_warm_path(warm_path, levels: np.ndarray, n_dofs: int):
+    if warm_path is None:
+        return None
+    warm = np.asarray(warm_path, dtype=float)
+    if warm.shape != (len(levels), n_dofs):
+        raise ValueError(f"warm_path must be ({len(levels)}, {n_dofs}) displacements at the path's levels, "
+                         f"got {warm.shape}")
+    return warm
+
+
+def _solve_at(session: Session, history, lam: float, start: Point | None, budget_end: int) -> Point:
+    """Newton at load factor ``lam`` from ``start`` (or the predictor from ``history``)."""
+    ctx = session.ctx
+    ctx.counts.increment_attempts += 1
+    if start is None:
+        start = predict(ctx, history, lam)
+    ctx.iteration_limit = budget_end
+    point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, session.opts.max_increment_iterations)
+    return point
+
+
+def _advance(session: Session, lam: float, point: Point, history, target: float, warm_u, events):
+    """From the stable state ``point`` at ``lam`` to the load level ``target``:
+    (target, stable point there, its certificate, predictor history).
+
+    The level has ``max_iterations`` Newton iterations, renewed after a snap."""
+    ctx, opts = session.ctx, session.opts
+    budget_end = ctx.counts.iterations + opts.max_iterations
+    step = target - lam
+    certificate = None
+    while lam < target - 1e-15:
+        trial_lam = min(target, lam + step)
+        if target - trial_lam < 1e-12:
+            trial_lam = target
+        start = None
+        if warm_u is not None and trial_lam == target:
+            start = warm_point(session.problem, ctx.model, warm_u, trial_lam)
+            session.extras["warm_start"] = "path"
+        try:
+            trial = _solve_at(session, history, trial_lam, start, budget_end)
+        except Failure as failure:
+            ctx.lin.invalidate()
+            if failure.reason in ("max-iterations", "callback"):
+                raise
+            ctx.counts.failed(failure.reason)
+            ctx.monitor.note(f"load factor {trial_lam:.4f} from {lam:.4f} failed ({failure})")
+            if start is not None:
+                warm_u = None  # the neighbour's state did not lead here: load from our own
+                continue
+            step *= 0.5
+            if step < opts.min_increment:
+                raise Failure(failure.reason, f"increment below min_increment at load factor {lam:.4f}")
+            continue
+        certificate = session.certify(trial.u, estimate_eigenvalue=False)
+        if certificate.stable is False:
+            trial_lam, trial, certificate = _locate_and_snap(session, lam, point, history, trial_lam, trial,
+                                                             events, budget_end)
+            budget_end = ctx.counts.iterations + opts.max_iterations
+        ctx.counts.increments += 1
+        history = (history + [(trial_lam, trial.u)])[-2:]
+        lam, point = trial_lam, trial
+        step = target - lam
+    return lam, point, certificate, history
+
+
+def _locate_and_snap(session: Session, lo: float, stable: Point, history, hi: float, unstable: Point, events,
+                     budget_end):
+    """Bisect λ in (lo, hi] to the first unstable state, snap there; (λ, settled point, certificate)."""
+    opts = session.opts
+    while hi - lo > opts.locate_tolerance:
+        mid = 0.5 * (lo + hi)
+        try:
+            p_mid = _solve_at(session, history, mid, None, budget_end)
+        except Failure as failure:
+            if failure.reason in ("max-iterations", "callback"):
+                raise
+            session.ctx.lin.invalidate()
+            hi = mid  # no equilibrium near the branch: the loss of stability lies below
+            continue
+        if session.certify(p_mid.u, estimate_eigenvalue=False).stable is False:
+            hi, unstable = mid, p_mid
+        else:
+            lo, stable = mid, p_mid
+            history = (history + [(mid, p_mid.u)])[-2:]
+    settled, certificate, min_eigenvalue = _snap(session, hi, unstable)
+    move = (settled.u - unstable.u).reshape(-1, 2)
+    lengths = np.hypot(move[:, 0], move[:, 1])
+    order = np.argsort(-lengths, kind="stable")[:MOVED_PARTICLES]
+    events.append(SnapEvent(load_factor=hi, stable_load_factor=lo, energy_before=unstable.energy,
+                            energy_after=settled.energy, min_eigenvalue=min_eigenvalue,
+                            moved_particles=tuple(int(i) for i in order), largest_move_mm=float(lengths[order[0]])))
+    session.ctx.monitor.note(f"snap at load factor {hi:.4f} (stable up to {lo:.4f}): released "
+                             f"{unstable.energy - settled.energy:.3e} kN·mm, largest move {lengths[order[0]]:.3e} mm")
+    return hi, settled, certificate
+
+
+def _snap(session: Session, lam: float, unstable: Point):
+    """Leave the unstable state along its mode and settle at fixed load: (point, certificate, λ_min)."""
+    ctx, opts = session.ctx, session.opts
+    point, first_value = unstable, None
+    for _ in range(MAX_SNAPS_PER_EVENT):
+        certificate = session.certify(point.u, estimate_eigenvalue=True)
+        if certificate.stable is not False:
+            return point, certificate, first_value
+        if first_value is None:
+            first_value = certificate.min_eigenvalue
+        start = _along_mode(ctx, point, certificate.mode)
+        ctx.lin.invalidate()
+        ctx.lin.tau = max(ctx.lin.tau, 1e-2)  # leave the branch with a positive-definite tangent
+        ctx.iteration_limit = ctx.counts.iterations + opts.snap_iterations  # settling has a budget of its own
+        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+    certificate = session.certify(point.u, estimate_eigenvalue=True)
+    if certificate.stable is False:
+        raise Failure("unstable", f"still unstable after {MAX_SNAPS_PER_EVENT} snaps at load factor {lam:.4f}")
+    return point, certificate, first_value
+
+
+def _along_mode(ctx, point: Point, mode) -> Point:
+    """The lowest-Π point on ±β·mode from ``point`` (β doubling from 1e-3 × the step cap)."""
+    model = ctx.model
+    if mode is None:
+        raise Failure("unstable", "no unstable mode to leave the branch along")
+    direction = np.asarray(mode, dtype=float) / max(largest_nodal(mode), 1e-300)
+    best = None
+    for sign in (1.0, -1.0):
+        beta, candidate = 1e-3 * ctx.max_step, None
+        while beta <= ctx.max_step:
+            trial = model.point(point.u + sign * beta * direction)
+            if not trial.finite or (candidate is not None and trial.energy >= candidate.energy):
+                break
+            candidate, beta = trial, 2.0 * beta
+        if candidate is not None and (best is None or candidate.energy < best.energy - 1e-15 * abs(best.energy)):
+            best = candidate
+    return best if best is not None else model.point(point.u + 1e-3 * ctx.max_step * direction)
