@@ -64,6 +64,7 @@ def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: Eq
         "max_change": change,
         "solver_reason": result.reason,
         "load_factor": float(result.stats.get("load_factor", 1.0 if result.converged else 0.0)),
+        "protocol": result.protocol,
         "stable": result.stable,
         "snaps": len(result.events),
         "iterations": result.iterations,

@@ -312,3 +312,35 @@ def _normalised_mode(mode: np.ndarray) -> np.ndarray:
     if mode[int(np.argmax(np.abs(mode)))] < 0:
         mode = -mode
     return mode
+
+
+def certify_from_factor(problem: EquilibriumProblem, state_now, tension_now, factored_coefficients,
+                        relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE) -> StabilityCertificate | None:
+    """A stable certificate at a converged state from the positive-definite factor of the TRUE
+    tangent at a nearby iterate, or None when that does not prove it.
+
+    Weyl: λ_min(K_now) ≥ λ_min(K_factored) − ‖K_now − K_factored‖₂ > −‖ΔK‖₂, and ‖ΔK‖₂ is at most
+    its largest absolute row sum (Gershgorin), summed bond block by bond block without assembling.
+    When that bound is below the tolerance the state is stable in the sense of :func:`certify`,
+    at the cost of one vectorised pass instead of a factorisation.
+    """
+    t0 = time.perf_counter()
+    now = block_coefficients(problem, state_now, tension_now, projected=False)
+    a, b, c = now
+    i, j, n = problem.bonds[:, 0], problem.bonds[:, 1], problem.n_particles
+    diagonal = np.concatenate([np.bincount(i, a, n) + np.bincount(j, a, n), np.bincount(i, c, n) + np.bincount(j, c, n)])
+    scale = float(np.max(np.abs(diagonal[_free_order(problem)]))) + float(problem.grounding_stiffness)
+    tolerance = relative_tolerance * scale
+    da, db, dc = (np.abs(x - y) for x, y in zip(now, factored_coefficients))
+    row_x, row_y = 2.0 * (da + db), 2.0 * (db + dc)  # each bond block enters its two particles' rows twice
+    bound = max(float(np.max(np.bincount(i, row_x, n) + np.bincount(j, row_x, n))),
+                float(np.max(np.bincount(i, row_y, n) + np.bincount(j, row_y, n)))) if len(a) else 0.0
+    if not (np.isfinite(bound) and bound < tolerance):
+        return None
+    return StabilityCertificate(True, 0, None, None, tolerance, "newton-factor", time.perf_counter() - t0)
+
+
+def _free_order(problem: EquilibriumProblem) -> np.ndarray:
+    """Indices into [x-diagonals of all particles, y-diagonals of all particles] of the free DOFs."""
+    free = problem.free_dofs
+    return np.where(free % 2 == 0, free // 2, problem.n_particles + free // 2)

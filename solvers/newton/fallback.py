@@ -56,6 +56,8 @@ def solve_with_fallback(problem: EquilibriumProblem, opts: NewtonOptions, *, wor
             polished.path = extend_path(first.path, problem, polished)
         chosen = polished
     chosen.stats = {**chosen.stats, "fallback": record}
+    if chosen is polished:  # FIRE's ramp, then a full-load Newton polish: not the quasi-static path
+        chosen.protocol = f"{first.protocol} + fire fallback"
     chosen.iterations = first.iterations + polished.iterations  # Newton's; FIRE's steps are in the record
     for name in ("force_evaluations", "factorisations", "solves"):
         setattr(chosen, name, sum(getattr(r, name) for r in (first, dynamics, polished)))

@@ -80,14 +80,17 @@ def _check_warm_path(warm_path, levels: np.ndarray, n_dofs: int):
     return warm
 
 
-def _solve_at(session: Session, history, lam: float, start: Point | None, budget_end: int) -> Point:
-    """Newton at load factor ``lam`` from ``start`` (or the predictor from ``history``)."""
+def _solve_at(session: Session, history, lam: float, start: Point | None, budget_end: int,
+              iterations: int | None = None) -> Point:
+    """Newton at load factor ``lam`` from ``start`` (or the predictor from ``history``), at most
+    ``iterations`` (default max_increment_iterations)."""
     ctx = session.ctx
     ctx.counts.increment_attempts += 1
     if start is None:
         start = predict(ctx, history, lam)
     ctx.iteration_limit = budget_end
-    point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, session.opts.max_increment_iterations)
+    point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
+                       iterations or session.opts.max_increment_iterations)
     return point
 
 
@@ -109,7 +112,8 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             start = warm_point(session.problem, ctx.model, warm_u, trial_lam)
             session.extras["warm_start"] = "path"
         try:
-            trial = _solve_at(session, history, trial_lam, start, budget_end)
+            trial = _solve_at(session, history, trial_lam, start, budget_end,
+                              opts.warm_iterations if start is not None else None)
         except Failure as failure:
             ctx.lin.invalidate()
             if failure.reason in ("max-iterations", "callback"):
@@ -123,7 +127,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             if step < opts.min_increment:
                 raise Failure(failure.reason, f"increment below min_increment at load factor {lam:.4f}")
             continue
-        certificate = session.certify(trial.u, estimate_eigenvalue=False)
+        certificate = session.certify_converged(trial)
         if certificate.stable is False:
             trial_lam, trial, certificate = _locate_and_snap(session, lam, point, history, trial_lam, trial,
                                                              events, budget_end)
@@ -149,7 +153,7 @@ def _locate_and_snap(session: Session, lo: float, stable: Point, history, hi: fl
             session.ctx.lin.invalidate()
             hi = mid  # no equilibrium near the branch: the loss of stability lies below
             continue
-        if session.certify(p_mid.u, estimate_eigenvalue=False).stable is False:
+        if session.certify_converged(p_mid).stable is False:
             hi, unstable = mid, p_mid
         else:
             lo, stable = mid, p_mid

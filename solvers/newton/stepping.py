@@ -16,7 +16,8 @@ from ..assembly import Workspace, tangent_product
 from ..linalg import get_linear_solver
 from ..problem import EquilibriumProblem
 from ..result import make_result
-from ..stability import LDLT_BACKEND, LLT_BACKEND, NOT_CHECKED, StabilityCertificate, certify
+from ..stability import (LDLT_BACKEND, LLT_BACKEND, NOT_CHECKED, StabilityCertificate, certify,
+                         certify_from_factor)
 
 CERTIFICATE_BACKENDS = (LLT_BACKEND, LDLT_BACKEND)
 from .events import Failure, Monitor
@@ -78,6 +79,17 @@ class Session:
         self.ctx.counts.stability_checks += 1
         return certify(self.problem, u, workspace=self.workspace, estimate_eigenvalue=estimate,
                        relative_tolerance=self.opts.certificate_tolerance)
+
+    def certify_converged(self, point: Point) -> StabilityCertificate:
+        """The inertia certificate of a converged point: free from Newton's own factor of the true
+        tangent at a nearby iterate when that proves it, else a factorisation of its own."""
+        lin = self.ctx.lin
+        if lin.factor_at is not None and lin.kind == "true" and point.tension is not None:
+            proven = certify_from_factor(self.problem, point.state, point.tension, lin.factor_coefficients,
+                                         self.opts.certificate_tolerance)
+            if proven is not None:
+                return proven
+        return self.certify(point.u, estimate_eigenvalue=False)
 
     def finish(self, u, converged, reason, load_factor, *, certificate: StabilityCertificate | None = None,
                protocol: str = "continuation", events: tuple = (), **extra):
