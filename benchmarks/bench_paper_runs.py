@@ -1,0 +1,100 @@
+"""The paper's ten optimisation runs (issue 10, "The paper's own cases fail today"), default settings.
+
+Run: OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_paper_runs.py
+     [--out DIR] [--only CASE:MATERIAL ...] [--max-steps N] [--protocol path|continuation]
+
+Each run checkpoints into DIR/CASE-MATERIAL[-PROTOCOL]/checkpoint.npz after every step, so an
+interrupted benchmark resumes where it stopped; each finished run's row is written (atomically)
+to DIR/table.csv and a run already in it (same protocol and step cap) is skipped — delete the row
+or the folder to redo it. Prints one row per run and a markdown table at the end.
+"""
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+import deto_newton as dn
+from deto_newton.output import read_history_csv, write_history_csv
+
+RUNS = [("three_support_top", m) for m in ("lin", "weak")] + [
+    (case, m) for case in ("three_support_settlement", "doubly_fixed_beam") for m in ("lin", "weak", "weak_c", "weak_t")]
+COLUMNS = ("case", "material", "protocol", "steps", "reason", "U", "reaction", "load_factor", "stable",
+           "snaps", "impure_steps", "wall_s", "slowest_step", "slowest_s", "slowest_iterations")
+HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "reaction (kN)", "λ reached", "stable",
+          "snaps", "non-pure steps", "wall (s)", "slowest step (#, s, it)")
+
+
+def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None) -> dict:
+    scene = dn.load_case(case, material=material)
+    folder = out / "-".join([case, material] + ([protocol] if protocol else []))
+    folder.mkdir(parents=True, exist_ok=True)
+    options = {"protocol": protocol} if protocol else {}
+    checkpoint = folder / "checkpoint.npz"
+    done_before = int(np.load(checkpoint)["step"]) if checkpoint.exists() else 0
+    t0 = time.perf_counter()
+    opt = dn.optimize(scene, checkpoint=checkpoint, resume=True, progress=False, max_steps=max_steps, **options)
+    called = time.perf_counter() - t0
+    history, eq = opt.history, opt.equilibrium
+    loop_s = sum(r["seconds"] for r in history)  # persists across resumes (checkpointed)
+    new_s = sum(r["seconds"] for r in history[done_before:])
+    slowest = max(history, key=lambda r: r["seconds"]) if history else None
+    pure = opt.stats["protocol"]
+    return {
+        "case": case, "material": material, "protocol": pure, "steps": len(history), "reason": opt.reason,
+        "U": eq.energy if eq is not None else None, "reaction": eq.reaction if eq is not None else None,
+        "load_factor": float(eq.stats.get("load_factor", 1.0 if eq.converged else 0.0)) if eq is not None else None,
+        "stable": eq.stable if eq is not None else None,
+        "snaps": sum(int(r.get("snaps") or 0) for r in history),
+        "impure_steps": sum(r.get("protocol") not in (pure, "linear") for r in history),
+        "wall_s": loop_s + max(called - new_s, 0.0),  # all steps (any session) + this call's overhead and final analysis
+        "slowest_step": slowest["step"] if slowest else None, "slowest_s": slowest["seconds"] if slowest else None,
+        "slowest_iterations": slowest["iterations"] if slowest else None,
+        "max_steps_cap": max_steps if max_steps is not None else scene.optimization.max_steps,
+    }
+
+
+def cells(row: dict) -> list[str]:
+    def f(v, fmt):
+        return "–" if v is None or v == "" else format(v, fmt)
+    slow = "–" if row["slowest_step"] in (None, "") else \
+        f"{row['slowest_step']}, {row['slowest_s']:.1f}, {row['slowest_iterations']}"
+    reason = row["reason"] + (f" at step {row['steps'] + 1}" if row["reason"] == "equilibrium-failed" else "")
+    return [row["case"], row["material"], row["protocol"], str(row["steps"]), reason, f(row["U"], ".6g"),
+            f(row["reaction"], ".5g"), f(row["load_factor"], ".4g"), str(row["stable"]), str(row["snaps"]),
+            str(row["impure_steps"]), f(row["wall_s"], ".1f"), slow]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--out", type=Path, default=Path("/tmp/paper_runs/out"))
+    parser.add_argument("--only", action="append", metavar="CASE:MATERIAL", help="repeatable; default: all ten runs")
+    parser.add_argument("--max-steps", type=int)
+    parser.add_argument("--protocol", choices=("path", "continuation"))
+    args = parser.parse_args()
+    runs = [tuple(s.split(":", 1)) for s in args.only] if args.only else RUNS
+    args.out.mkdir(parents=True, exist_ok=True)
+    table_path = args.out / "table.csv"
+    table = read_history_csv(table_path) if table_path.exists() else []
+    print(f"deto_newton from {Path(dn.__file__).parent}")
+    for case, material in runs:
+        cap = args.max_steps if args.max_steps is not None else dn.load_case(case, material=material).optimization.max_steps
+        key = (case, material, args.protocol, cap)
+        done = [r for r in table if (r["case"], r["material"], r.get("protocol_option"), r["max_steps_cap"]) == key]
+        if done:
+            row = done[-1]
+        else:
+            row = {**run(case, material, args.out, args.max_steps, args.protocol), "protocol_option": args.protocol}
+            table = [r for r in table if (r["case"], r["material"], r.get("protocol_option"), r["max_steps_cap"]) != key]
+            table.append(row)
+            write_history_csv(table_path, table)
+        print(" | ".join(cells(row)), flush=True)
+    print("\n| " + " | ".join(HEADER) + " |\n|" + "---|" * len(HEADER))
+    for case, material in runs:
+        for row in table:
+            if (row["case"], row["material"]) == (case, material) and row.get("protocol_option") == args.protocol:
+                print("| " + " | ".join(cells(row)) + " |")
+
+
+if __name__ == "__main__":
+    main()
