@@ -31,6 +31,7 @@ class SnapEvent:
     min_eigenvalue: float | None  # of the true tangent on the unstable branch, kN/mm
     moved_particles: tuple  # ids of the particles that moved most in the snap, largest first
     largest_move_mm: float
+    kind: str = "unstable-branch"  # the branch turned unstable ("unstable-branch") or ended ("fold": it jumped)
 
     @property
     def energy_released(self) -> float:
@@ -40,7 +41,8 @@ class SnapEvent:
         return {"load_factor": self.load_factor, "stable_load_factor": self.stable_load_factor,
                 "energy_before": self.energy_before, "energy_after": self.energy_after,
                 "energy_released": self.energy_released, "min_eigenvalue": self.min_eigenvalue,
-                "moved_particles": [int(i) for i in self.moved_particles], "largest_move_mm": self.largest_move_mm}
+                "moved_particles": [int(i) for i in self.moved_particles], "largest_move_mm": self.largest_move_mm,
+                "kind": self.kind}
 
 
 @dataclass

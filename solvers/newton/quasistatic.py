@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..result import SnapEvent
+from ..result import SnapEvent, reaction_along_imposed
 from .events import Failure
 from .iteration import iterate
 from .linesearch import largest_nodal
@@ -26,6 +26,7 @@ from .model import Point
 from .stepping import Session, predict, warm_point
 
 MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
+JUMP_RTOL = 0.05  # a converged reaction this far (relative) from the predictor's: the branch was left
 MOVED_PARTICLES = 10  # particles listed per snap event
 
 
@@ -91,7 +92,7 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
     ctx.iteration_limit = budget_end
     point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
                        iterations or session.opts.max_increment_iterations)
-    return point
+    return start, point
 
 
 def _advance(session: Session, lam: float, point: Point, history, target: float, warm_u, events):
@@ -112,8 +113,8 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             start = warm_point(session.problem, ctx.model, warm_u, trial_lam)
             session.extras["warm_start"] = "path"
         try:
-            trial = _solve_at(session, history, trial_lam, start, budget_end,
-                              opts.warm_iterations if start is not None else None)
+            predicted, trial = _solve_at(session, history, trial_lam, start, budget_end,
+                                         opts.warm_iterations if start is not None else None)
         except Failure as failure:
             ctx.lin.invalidate()
             if failure.reason in ("max-iterations", "callback"):
@@ -127,6 +128,13 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             if step < opts.min_increment:
                 raise Failure(failure.reason, f"increment below min_increment at load factor {lam:.4f}")
             continue
+        if start is None and _jumped(session, point, predicted, trial):
+            if step > opts.locate_tolerance:  # approach the end of the branch in smaller increments
+                step *= 0.5
+                continue
+            events.append(_event(lo=lam, hi=trial_lam, before=predicted, after=trial, min_eigenvalue=None,
+                                 kind="fold"))
+            ctx.monitor.note(f"the branch ends near load factor {trial_lam:.4f}: jumped to another state")
         certificate = session.certify_converged(trial)
         if certificate.stable is False:
             trial_lam, trial, certificate = _locate_and_snap(session, lam, point, history, trial_lam, trial,
@@ -146,7 +154,7 @@ def _locate_and_snap(session: Session, lo: float, stable: Point, history, hi: fl
     while hi - lo > opts.locate_tolerance:
         mid = 0.5 * (lo + hi)
         try:
-            p_mid = _solve_at(session, history, mid, None, budget_end)
+            _, p_mid = _solve_at(session, history, mid, None, budget_end)
         except Failure as failure:
             if failure.reason in ("max-iterations", "callback"):
                 raise
@@ -159,15 +167,31 @@ def _locate_and_snap(session: Session, lo: float, stable: Point, history, hi: fl
             lo, stable = mid, p_mid
             history = (history + [(mid, p_mid.u)])[-2:]
     settled, certificate, min_eigenvalue = _snap(session, hi, unstable)
-    move = (settled.u - unstable.u).reshape(-1, 2)
+    event = _event(lo=lo, hi=hi, before=unstable, after=settled, min_eigenvalue=min_eigenvalue)
+    events.append(event)
+    session.ctx.monitor.note(f"snap at load factor {hi:.4f} (stable up to {lo:.4f}): released "
+                             f"{event.energy_released:.3e} kN·mm, largest move {event.largest_move_mm:.3e} mm")
+    return hi, settled, certificate
+
+
+def _event(lo: float, hi: float, before: Point, after: Point, min_eigenvalue, kind="unstable-branch") -> SnapEvent:
+    move = (after.u - before.u).reshape(-1, 2)
     lengths = np.hypot(move[:, 0], move[:, 1])
     order = np.argsort(-lengths, kind="stable")[:MOVED_PARTICLES]
-    events.append(SnapEvent(load_factor=hi, stable_load_factor=lo, energy_before=unstable.energy,
-                            energy_after=settled.energy, min_eigenvalue=min_eigenvalue,
-                            moved_particles=tuple(int(i) for i in order), largest_move_mm=float(lengths[order[0]])))
-    session.ctx.monitor.note(f"snap at load factor {hi:.4f} (stable up to {lo:.4f}): released "
-                             f"{unstable.energy - settled.energy:.3e} kN·mm, largest move {lengths[order[0]]:.3e} mm")
-    return hi, settled, certificate
+    return SnapEvent(load_factor=hi, stable_load_factor=lo, energy_before=before.energy, energy_after=after.energy,
+                     min_eigenvalue=min_eigenvalue, moved_particles=tuple(int(i) for i in order),
+                     largest_move_mm=float(lengths[order[0]]) if len(order) else 0.0, kind=kind)
+
+
+def _jumped(session: Session, previous: Point, predicted: Point, converged: Point) -> bool:
+    """Did Newton leave the branch (its reaction far from the predictor's)? Displacement control only."""
+    problem, model = session.problem, session.ctx.model
+    if not len(problem.prescribed_dofs) or not np.any(problem.prescribed_mm != 0):
+        return False
+    reactions = [reaction_along_imposed(problem, model.residual(p) + problem.applied_forces)
+                 for p in (previous, predicted, converged)]
+    scale = max(abs(r) for r in reactions)
+    return scale > 0 and abs(reactions[2] - reactions[1]) > JUMP_RTOL * scale
 
 
 def _snap(session: Session, lam: float, unstable: Point):

@@ -1,0 +1,133 @@
+"""The quasi-static path (DESIGN.md, "Which equilibrium"): snaps located where the analysis says,
+the state after them certified stable, and the same answer however the path is refined."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import deto_newton as dn
+from deto_newton.potentials import get_potential
+from solvers import newton
+from solvers.problem import EquilibriumProblem
+
+K0, A = 100.0, 400.0
+
+
+def von_mises_truss(half_span=1.0, rise=0.2, spring_ratio=0.01, loader_mm=0.6):
+    """Two lin bonds from supports at (±half_span, 0) to an apex at (0, rise), the apex pulled down
+    through a soft vertical spring (κ = spring_ratio) whose top end is moved by loader_mm: one free
+    DOF (the apex's y), Π(w) = k0 (L(w) − L0)² + ½ k_s (w − d)², L(w) = √(a² + (h − w)²)."""
+    rest = np.hypot(half_span, rise)
+    return EquilibriumProblem(
+        positions=[[-half_span, 0.0], [half_span, 0.0], [0.0, rise], [0.0, rise + 1.0]],
+        bonds=[[0, 2], [1, 2], [2, 3]], rest_lengths=[rest, rest, 1.0], kappa=[1.0, 1.0, spring_ratio],
+        potential=get_potential("lin", K0, A), fixed_dofs=[0, 1, 2, 3, 4, 6], prescribed_dofs=[7],
+        prescribed_mm=[-loader_mm])
+
+
+def truss_limit_point(half_span=1.0, rise=0.2, spring_ratio=0.01):
+    """(deflection w_c, loader displacement d_c) where d²Π/dw² first vanishes: the snap-through."""
+    ks = spring_ratio * K0
+    rest = np.hypot(half_span, rise)
+    w = np.linspace(0.0, 2 * rise, 2_000_001)
+    length = np.hypot(half_span, rise - w)
+    slope, curvature = -(rise - w) / length, half_span**2 / length**3
+    stiffness = 2 * K0 * (slope**2 + (length - rest) * curvature) + ks
+    k = int(np.argmax(stiffness < 0))
+    return w[k], w[k] + 2 * K0 * (length[k] - rest) * slope[k] / ks
+
+
+def test_von_mises_truss_snaps_through_at_its_analytic_limit_point():
+    problem = von_mises_truss()
+    result = newton.solve(problem)
+    assert result.converged and result.protocol == "path" and result.stable is True
+    _, d_c = truss_limit_point()
+    [event] = result.events
+    assert event.kind == "fold"  # the near branch ends: Newton lands on the inverted one
+    assert event.stable_load_factor < d_c / 0.6 <= event.load_factor
+    assert event.load_factor - event.stable_load_factor <= 1e-3  # located to locate_tolerance
+    assert event.energy_released > 0 and event.moved_particles[0] == 2
+    # after the snap the apex is past the supports' line, on the far stable branch, in equilibrium
+    w = -result.displacements[2, 1]
+    assert w > 0.2
+    length = np.hypot(1.0, 0.2 - w)
+    force = 2 * K0 * (length - np.hypot(1.0, 0.2)) * (-(0.2 - w) / length) + 1.0 * (w - 0.6)
+    assert abs(force) < 1e-9
+
+
+def test_a_stiff_spring_has_no_snap():
+    """k_s above the truss's most negative stiffness (3.96 kN/mm): the path is smooth."""
+    result = newton.solve(von_mises_truss(spring_ratio=0.1))
+    assert result.converged and result.stable is True and result.events == ()
+
+
+def weak_column(shortening_mm, rows=31):
+    """A three-particle-wide solid column of weak bonds, bottom row pinned, top row held in x and
+    pushed down by ``shortening_mm``."""
+    lat = dn.build_lattice(3, rows, 1.0)
+    y = lat.positions[:, 1]
+    bottom, top = np.flatnonzero(y < 1e-9), np.flatnonzero(y > y.max() - 1e-9)
+    return EquilibriumProblem(
+        positions=lat.positions, bonds=lat.bonds, rest_lengths=lat.rest_lengths, kappa=np.ones(lat.n_bonds),
+        potential=get_potential("weak", K0, A), fixed_dofs=np.r_[2 * bottom, 2 * bottom + 1, 2 * top],
+        prescribed_dofs=2 * top + 1, prescribed_mm=np.full(len(top), -shortening_mm))
+
+
+def test_slender_column_buckles_at_a_bifurcation_and_the_buckled_state_is_stable():
+    problem = weak_column(0.2)
+    path = newton.solve(problem)
+    assert path.converged and path.stable is True
+    assert [e.kind for e in path.events] == ["unstable-branch"]
+    assert path.events[0].min_eigenvalue < 0 and path.events[0].energy_released > 0
+    assert np.max(np.abs(path.displacements[:, 0])) > 0.3  # bowed sideways, mm
+    # loading in one increment stays straight: an equilibrium, but a saddle of higher energy
+    straight = newton.solve(problem, protocol="continuation")
+    assert straight.converged and straight.stable is False
+    assert np.max(np.abs(straight.displacements[:, 0])) < 0.01
+    assert path.energy < straight.energy
+
+
+def test_a_short_shortening_stays_straight_and_stable():
+    path = newton.solve(weak_column(0.05))
+    assert path.converged and path.stable is True and path.events == ()
+    assert np.max(np.abs(path.displacements[:, 0])) < 0.01
+
+
+def test_weak_c_under_the_settlement_is_converged_in_the_increment():
+    """The issue's hard small case: three_support_settlement at 30 × 12, weak_c, χ = 0.3: the path
+    gives one stable state, the same (to 1e-9) when its increment is halved."""
+    scene = dn.load_case("three_support_settlement", material="weak_c", nelx=30, nely=12)
+    coarse = dn.analyze(scene, chi=0.3)
+    fine = dn.analyze(scene, chi=0.3, path_increment=0.0125)
+    assert coarse.converged and fine.converged and coarse.stable is True and fine.stable is True
+    assert fine.energy == pytest.approx(coarse.energy, rel=1e-9)
+    assert fine.reaction == pytest.approx(coarse.reaction, rel=1e-9)
+
+
+def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
+    scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
+    first = dn.analyze(scene, chi=0.3)
+    again = dn.analyze(scene, chi=0.3)
+    assert first.converged and first.stable is True
+    assert again.energy == first.energy and np.array_equal(again.displacements, first.displacements)
+    states = first.stats["path_states"]
+    assert states.shape == (40, first.displacements.size)  # one state per load level of 0.025
+    warm = dn.analyze(scene, chi=0.3, warm_path=states)  # the same design: every level already solved
+    assert warm.energy == pytest.approx(first.energy, rel=1e-10) and warm.iterations < first.iterations
+
+
+def test_damped_dynamics_results_carry_a_certificate_too():
+    scene = dn.load_case("three_support_top", material="weak", nelx=12, nely=6)
+    res = dn.analyze(scene, chi=0.3, solver="fire", rate=1e-3)
+    assert res.converged and res.stable is True and res.protocol == "ramp"
+    assert res.certificate.method in ("cholesky-shift", "ldlt")
+
+
+def test_bad_path_options_are_named():
+    problem = von_mises_truss()
+    with pytest.raises(ValueError, match="protocol = 'quasi'"):
+        newton.solve(problem, protocol="quasi")
+    with pytest.raises(ValueError, match="warm_start is a full-load continuation"):
+        newton.solve(problem, warm_start=np.zeros(problem.n_dofs))
+    with pytest.raises(ValueError, match=r"warm_path must be \(40, 8\)"):
+        newton.solve(problem, warm_path=np.zeros((3, 8)))
