@@ -23,6 +23,16 @@ from .run_output import PATH_POINTS, force_displacement, write_run, write_step_d
 from .scene import load_case
 
 
+def describe_equilibrium(result) -> str:
+    """Which state this is: protocol, stability, snaps, and the load reached when it is not the full load."""
+    stable = {True: "certified stable", False: "UNSTABLE", None: "stability not checked"}[result.stable]
+    text = f"{result.protocol or 'unknown protocol'}, {stable}, {len(result.events)} snap(s)"
+    load = float(result.stats.get("load_factor", 1.0))
+    if not result.converged or load < 1.0:
+        text += f"; NOT at the full load: load factor {load:.4g} ({result.reason})"
+    return text
+
+
 class CommandError(Exception):
     """Bad command-line input: printed as one line, exit status 2."""
 
@@ -75,8 +85,9 @@ def _cmd_run(args) -> int:
         raise CommandError(f"the first equilibrium failed; nothing to write ({opt.reason})")
     files = write_run(out, scene, opt, args.solver, {"max_steps": args.max_steps})
     state = "converged" if opt.converged else f"stopped: {opt.reason}"
+    eq = opt.equilibrium
     print(f"deto: {state} after {len(opt.history)} steps in {opt.seconds:.1f} s; "
-          f"U_tot = {opt.equilibrium.energy:.6e} kN·mm")
+          f"U_tot = {eq.energy:.6e} kN·mm, reaction {eq.reaction:.4g} kN; {describe_equilibrium(eq)}")
     print(f"deto: figures in {out}: " + ", ".join(Path(files[k]).name for k in files if k.endswith("_png")))
     return 0 if opt.reason != "equilibrium-failed" else 1
 
@@ -93,7 +104,8 @@ def _cmd_analyze(args) -> int:
     result = analyze(scene, chi=chi, solver=args.solver, trace_path=True, **curve)
     disp, reaction = force_displacement(result)
     print(f"deto: {scene.name}, material {scene.material.potential}, solver {args.solver}: "
-          f"{result.reason}, U_tot = {result.energy:.6e} kN·mm, reaction = {result.reaction:.6g} kN")
+          f"{result.reason}, U_tot = {result.energy:.6e} kN·mm, reaction = {result.reaction:.6g} kN; "
+          f"{describe_equilibrium(result)}")
     print(f"{'displacement_mm':>16} {'reaction_kN':>14}")
     for d, r in zip(disp, reaction):
         print(f"{d:16.6g} {r:14.6g}")

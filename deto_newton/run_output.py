@@ -42,14 +42,15 @@ def force_displacement(result) -> tuple[np.ndarray, np.ndarray]:
 def traced_curve(scene: Scene, chi: np.ndarray, equilibrium):
     """The equilibrium carrying the force–displacement curve of design χ.
 
-    Damped dynamics record their ramp already; for Newton the design is loaded again from
-    rest through PATH_POINTS load factors. Where equilibria are not unique (weak bonds on
-    their plateau in compression), that path may end on another branch than the warm-started
-    optimisation: summary.json reports both energies.
+    The quasi-static path and damped dynamics record theirs on the way: the curve ends in the
+    reported state. A full-load continuation has no path of its own; its design is loaded again
+    from rest with the same protocol through PATH_POINTS load factors, which may end on another
+    branch (summary.json reports both energies).
     """
     if equilibrium.path is not None and len(equilibrium.path.load_factor) > 1:
         return equilibrium
-    return analyze(scene, chi, solver="newton", trace_path=True, path_points=np.linspace(0.0, 1.0, PATH_POINTS))
+    return analyze(scene, chi, solver="newton", trace_path=True, path_points=np.linspace(0.0, 1.0, PATH_POINTS),
+                   protocol="continuation")
 
 
 def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str, options: dict) -> dict:
@@ -84,12 +85,18 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
         "converged": opt.converged,
         "reason": opt.reason,
         "steps": len(opt.history),
+        "protocol": opt.stats.get("protocol"),
         "final": {
             "energy_kN_mm": eq.energy,
             "reaction_kN": eq.reaction,
             "volume_fraction": float(np.mean(opt.chi)),
             "max_von_mises_kN_per_mm2": float(np.max(svm)),
             "equilibrium_reason": eq.reason,
+            "equilibrium_protocol": eq.protocol,
+            "load_factor": float(eq.stats.get("load_factor", 1.0 if eq.converged else 0.0)),
+            "stable": eq.stable,
+            "certificate": eq.certificate.to_dict(),
+            "snaps": [event.to_dict() for event in eq.events],
             "curve_end_energy_kN_mm": curve.energy,
             "curve_end_reaction_kN": curve.reaction,
         },

@@ -1,0 +1,31 @@
+"""A run folder reports one and the same equilibrium everywhere, and says which one it is."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from deto_newton.cli import main
+from deto_newton.output import read_design_npz, read_history_csv
+
+
+def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path, capsys):
+    out = tmp_path / "run"
+    status = main(["run", "three_support_top", "--material", "weak", "--set", "lattice.nelx=30",
+                   "--set", "lattice.nely=12", "--max-steps", "3", "--out", str(out), "--quiet"])
+    assert status == 0
+    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    assert "path, certified stable" in last_line and "NOT at the full load" not in last_line
+    summary = json.loads((out / "summary.json").read_text())
+    final = summary["final"]
+    assert summary["protocol"] == "path" and final["equilibrium_protocol"] == "path"
+    assert final["stable"] is True and final["certificate"]["negative_eigenvalues"] == 0
+    assert final["load_factor"] == 1.0
+    # the force–displacement curve is the reported state's own quasi-static path: it ends there
+    assert final["curve_end_energy_kN_mm"] == final["energy_kN_mm"]
+    assert final["curve_end_reaction_kN"] == final["reaction_kN"]
+    design = read_design_npz(out / "design.npz")
+    assert np.isclose(design["path_reaction_kN"][-1], final["reaction_kN"], rtol=1e-12)
+    history = read_history_csv(out / "history.csv")
+    assert [row["protocol"] for row in history] == ["path"] * 3
+    assert all(row["stable"] in (True, "True") and float(row["load_factor"]) == 1.0 for row in history)
