@@ -6,11 +6,12 @@ iterations, factorisations and increments, and the ratio of its time to ONE nume
 factorisation of the same matrix measured in the same run. Then a warm-started analysis: χ
 perturbed by at most ``--perturb`` (absolute; a smooth random field like an optimality-
 criteria step, or independent noise per particle with ``--noise``) and re-solved from the
-previous displacements, in factorisation-times.
+previous solution (its path states under the default quasi-static "path" protocol, its full-load
+displacements with ``--option protocol=continuation``), in factorisation-times.
 
 Run:  .venv/bin/python benchmarks/bench_newton.py                      # everything (long)
       .venv/bin/python benchmarks/bench_newton.py --max-n 30000 --potentials weak
-      .venv/bin/python benchmarks/bench_newton.py --sizes 90x30 --option initial_increment=0.5
+      .venv/bin/python benchmarks/bench_newton.py --sizes 90x30 --option protocol=continuation
 """
 from __future__ import annotations
 
@@ -131,7 +132,9 @@ def main(argv=None):
                 chi = perturbed_chi(lattice, args.chi, args.perturb, smooth=not args.noise, seed=n_particles)
                 warm_problem = problem.with_kappa(bond_penalty(chi, lattice.bonds, 2.0))
                 t0 = time.perf_counter()
-                warm = newton.solve(warm_problem, warm_start=cold.displacements, workspace=workspace, **options)
+                warm_from = ({"warm_path": cold.stats["path_states"]} if cold.protocol == "path"
+                             else {"warm_start": cold.displacements})
+                warm = newton.solve(warm_problem, workspace=workspace, **warm_from, **options)
                 warm_s = time.perf_counter() - t0
                 line += (f" {warm_s:7.3f} {warm.iterations:3d} {warm.factorisations:3d} "
                          f"{warm_s / fac_s:8.1f} {warm.reason:>10}")

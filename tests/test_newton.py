@@ -339,7 +339,8 @@ def test_reasons_when_giving_up_are_explicit_and_never_nan(three_support_top):
 @pytest.mark.parametrize("name", ["weak_c", "weak_t"])
 def test_two_millimetre_imposed_displacement_converges(name, three_support_top):
     """Five times the case's imposed displacement, on the stiffening sides of weak_c and weak_t:
-    Newton converges (weak_c in ~130 iterations, weak_t in ~10)."""
+    Newton converges along the quasi-static path (weak_c in ~630 iterations, weak_t in ~1300,
+    one snap each)."""
     problem, _ = three_support_top(30, 10, name, imposed_mm=-2.0)
     result = newton.solve(problem)
     assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
@@ -383,18 +384,18 @@ def test_solid_island_floating_in_void(grounding, three_support_top):
     assert result.reaction > 0
 
 
-def test_slender_column_that_buckles_gives_up_at_max_iterations(three_support_top):
+def test_slender_column_in_void_buckles_on_the_path_and_settles_stable(three_support_top):
     """Two particles wide, on the weak plateau in compression, braced only by κ = 1e-12 bonds: the
-    column buckles. Newton alone (no FIRE fallback) does not finish the first load increment in 150
-    iterations and says so with max-iterations, leaving a finite state; never NaN."""
+    quasi-static path finds the column's loss of stability, snaps it and settles into a certified
+    stable buckled state (a full-load continuation gives up on it: max-iterations)."""
     island, _ = island_problem(three_support_top, 1.0, 0.0)
-    result = newton.solve(island, max_iterations=150, fallback=None)  # Newton's own stop (tests/test_fallback.py)
-    assert np.all(np.isfinite(result.displacements)) and np.isfinite(result.energy)
-    assert not result.converged and result.reason == "max-iterations"
-    assert result.stats["load_factor"] < 1
-    r = residual(island, result.displacements.ravel())[island.free_dofs]
-    assert np.all(np.isfinite(r))
-
+    result = newton.solve(island, fallback=None)
+    assert result.converged and result.reason == "converged" and result.stable is True
+    assert [event.kind for event in result.events] == ["unstable-branch"]
+    assert 0.1 < result.events[0].load_factor < 0.4 and result.events[0].energy_released > 0
+    continuation = newton.solve(island, protocol="continuation", max_iterations=150, fallback=None)
+    assert not continuation.converged and continuation.reason == "max-iterations"
+    assert np.all(np.isfinite(continuation.displacements)) and continuation.stats["load_factor"] < 1
 
 def test_a_failing_warm_start_restarts_cold_after_warm_iterations(three_support_top):
     problem, _ = three_support_top(20, 8, "weak")

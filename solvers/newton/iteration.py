@@ -108,7 +108,7 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         limit = opts.max_iterations if ctx.iteration_limit is None else ctx.iteration_limit
         if counts.iterations >= limit:
             raise Failure("max-iterations", f"{opts.max_iterations} iterations in total"
-                          if ctx.iteration_limit is None else "the load level's iteration budget is spent")
+                          if ctx.iteration_limit is None else "the load level's level_iterations are spent")
         counts.iterations += 1
         asm0, fac0, sol0 = model.seconds_assembly, lin.seconds_factorisation, lin.seconds_solve
         chord = lin.reusable and reuses < opts.max_reuse and iteration > 0 and contraction <= opts.reuse_below

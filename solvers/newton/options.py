@@ -25,6 +25,7 @@ class NewtonOptions:
     protocol: str = "path"  # "path" or "continuation"
     path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
     locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
+    level_iterations: int = 2000  # Newton iterations per load level of the path (sub-increments included)
     snap_iterations: int = 1000  # Newton iterations allowed to settle after a snap
     certify: bool = True  # stability certificate of the final state (the path certifies every level)
     estimate_eigenvalue: bool = True  # the certificate's smallest eigenvalue and mode (inertia alone: False)
@@ -32,7 +33,7 @@ class NewtonOptions:
     rtol: float = 1e-10  # residual tolerance relative to the force scale
     atol: float | None = None  # absolute residual floor, kN (None: solvers.newton.default_atol)
     etol: float = 1e-8  # energy the last step left to gain, relative to the energy scale
-    max_iterations: int = 500  # Newton iterations in total (path: per load level), over all increments
+    max_iterations: int = 500  # continuation: Newton iterations in total, over all increments
     warm_iterations: int = 60  # a warm start that has not converged in this many iterations restarts cold
     max_increment_iterations: int = 150  # Newton iterations per increment before it is cut
     stall_iterations: int = 0  # > 0: cut an increment whose residual has not dropped 10 % in this many ...
@@ -71,5 +72,5 @@ class NewtonOptions:
         require(self, "protocol", self.protocol in PROTOCOLS, f"is unknown; allowed: {', '.join(PROTOCOLS)}")
         require_positive(self, "path_increment", "locate_tolerance", "certificate_tolerance")
         require(self, "path_increment", self.path_increment <= 1, "must be <= 1")
-        require_count(self, "snap_iterations")
+        require_count(self, "snap_iterations", "level_iterations")
         require_bool(self, "certify", "estimate_eigenvalue")

@@ -26,7 +26,7 @@ from .model import Point
 from .stepping import Session, predict, warm_point
 
 MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
-JUMP_RTOL = 0.05  # a converged reaction this far (relative) from the predictor's: the branch was left
+JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor's: the branch was left
 MOVED_PARTICLES = 10  # particles listed per snap event
 
 
@@ -99,9 +99,9 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
     """From the stable state ``point`` at ``lam`` to the load level ``target``:
     (target, stable point there, its certificate, predictor history).
 
-    The level has ``max_iterations`` Newton iterations, renewed after a snap."""
+    The level has ``level_iterations`` Newton iterations, renewed after a snap."""
     ctx, opts = session.ctx, session.opts
-    budget_end = ctx.counts.iterations + opts.max_iterations
+    budget_end = ctx.counts.iterations + opts.level_iterations
     step = target - lam
     certificate = None
     while lam < target - 1e-15:
@@ -139,7 +139,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
         if certificate.stable is False:
             trial_lam, trial, certificate = _locate_and_snap(session, lam, point, history, trial_lam, trial,
                                                              events, budget_end)
-            budget_end = ctx.counts.iterations + opts.max_iterations
+            budget_end = ctx.counts.iterations + opts.level_iterations
         ctx.counts.increments += 1
         history = (history + [(trial_lam, trial.u)])[-2:]
         lam, point = trial_lam, trial
@@ -184,14 +184,16 @@ def _event(lo: float, hi: float, before: Point, after: Point, min_eigenvalue, ki
 
 
 def _jumped(session: Session, previous: Point, predicted: Point, converged: Point) -> bool:
-    """Did Newton leave the branch (its reaction far from the predictor's)? Displacement control only."""
+    """Did Newton leave the branch? Under displacement control the end of a branch (a fold) is a
+    drop of the reaction: the converged one far below the predictor's, which follows the branch.
+    (A stiffening material's reaction rises above a tangent prediction: no drop.)"""
     problem, model = session.problem, session.ctx.model
     if not len(problem.prescribed_dofs) or not np.any(problem.prescribed_mm != 0):
         return False
     reactions = [reaction_along_imposed(problem, model.residual(p) + problem.applied_forces)
                  for p in (previous, predicted, converged)]
     scale = max(abs(r) for r in reactions)
-    return scale > 0 and abs(reactions[2] - reactions[1]) > JUMP_RTOL * scale
+    return scale > 0 and reactions[1] - reactions[2] > JUMP_RTOL * scale
 
 
 def _snap(session: Session, lam: float, unstable: Point):

@@ -1,0 +1,146 @@
+"""The quasi-static path: what it costs against the full-load continuation, how fine its increments
+must be, and how damped dynamics approach it as the ramp slows.
+
+Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job, both protocols (~2 min)
+     .venv/bin/python benchmarks/bench_quasistatic.py increments    # path increment convergence (~3 min)
+     .venv/bin/python benchmarks/bench_quasistatic.py rates [--slow] [--figure docs/rates.png]
+                                                                   # FIRE / quick-min ramp rates (minutes)
+"increments" and "rates" use the table's design of issue 10: the main job's final design under the
+continuation protocol (made here in ~3 s), weak, u = 0.4 mm.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import deto_newton as dn
+
+INCREMENTS = (0.05, 0.025, 0.0125, 0.00625, 0.003125)
+CASE_INCREMENTS = (0.05, 0.025, 0.0125)
+RATES = (1e-4, 5e-5, 2.5e-5)
+SLOW_RATES = (1.25e-5, 6.25e-6)
+
+
+def main_job_scene():
+    return dn.load_case("three_support_top", material="weak")
+
+
+def table_design(scene) -> np.ndarray:
+    """The main job's final design optimised with the full-load continuation (issue 10's table)."""
+    return dn.optimize(scene, progress=False, protocol="continuation").chi
+
+
+def describe(result) -> str:
+    snaps = ", ".join(f"{e.kind} at {e.load_factor:.4f}" for e in result.events) or "none"
+    return (f"U {result.energy:.10f} kN·mm  R {result.reaction:.7f} kN  stable {result.stable}  "
+            f"{result.reason}  snaps: {snaps}")
+
+
+def protocols():
+    scene = main_job_scene()
+    print(f"main job ({scene.lattice.n_particles} particles, weak): the optimisation with each protocol")
+    print(f"{'protocol':>13} {'steps':>6} {'reason':>10} {'time s':>8} {'U_final kN·mm':>15} {'R kN':>9} "
+          f"{'stable':>6} {'snaps':>5} {'slowest step':>22}")
+    times = {}
+    for protocol in ("continuation", "path"):
+        t0 = time.perf_counter()
+        opt = dn.optimize(scene, progress=False, protocol=protocol)
+        times[protocol] = time.perf_counter() - t0
+        eq, seconds = opt.equilibrium, [r["seconds"] for r in opt.history]
+        k = int(np.argmax(seconds))
+        slowest = f"{k + 1}: {seconds[k]:.2f} s, {opt.history[k]['iterations']} it"
+        print(f"{protocol:>13} {len(opt.history):>6} {opt.reason:>10} {times[protocol]:8.1f} {eq.energy:15.9f} "
+              f"{eq.reaction:9.5f} {str(eq.stable):>6} {sum(r['snaps'] for r in opt.history):>5} "
+              f"{slowest:>22}", flush=True)
+    print(f"path / continuation time: {times['path'] / times['continuation']:.1f}")
+
+
+def convergence_table(label: str, analyse, increments) -> None:
+    print(f"\n{label}")
+    print(f"{'increment':>10} {'U kN·mm':>17} {'R kN':>12} {'rel. change U':>14} {'rel. change R':>14} "
+          f"{'snaps':>5} {'stable':>6} {'time s':>7}")
+    previous = None
+    for h in increments:
+        t0 = time.perf_counter()
+        res = analyse(h)
+        seconds = time.perf_counter() - t0
+        change = ("", "") if previous is None else (f"{abs(res.energy / previous.energy - 1):14.2e}",
+                                                    f"{abs(res.reaction / previous.reaction - 1):14.2e}")
+        print(f"{h:10.6f} {res.energy:17.12f} {res.reaction:12.8f} {change[0]:>14} {change[1]:>14} "
+              f"{len(res.events):>5} {str(res.stable):>6} {seconds:7.2f}"
+              + ("" if res.converged else f"  {res.reason}"), flush=True)
+        previous = res
+
+
+def increments():
+    scene = main_job_scene()
+    chi = table_design(scene)
+    convergence_table("the table's design (main job's continuation optimum), weak",
+                      lambda h: dn.analyze(scene, chi=chi, path_increment=h, estimate_eigenvalue=False), INCREMENTS)
+    for name in _case_names():
+        case = dn.load_case(name)
+        convergence_table(f"{name}, {case.material.potential}, initial design (χ = f)",
+                          lambda h: dn.analyze(case, path_increment=h, estimate_eigenvalue=False), CASE_INCREMENTS)
+
+
+def _case_names():
+    import cases
+
+    return cases.names()
+
+
+def rates(slow: bool, figure: str | None):
+    scene = main_job_scene()
+    chi = table_design(scene)
+    reference = dn.analyze(scene, chi=chi, path_increment=INCREMENTS[-1], estimate_eigenvalue=False)
+    print(f"quasi-static path, increment {INCREMENTS[-1]}: {describe(reference)}")
+    rows = []
+    for solver in ("fire", "quickmin"):
+        for rate in RATES + (SLOW_RATES if slow else ()):
+            t0 = time.perf_counter()
+            res = dn.analyze(scene, chi=chi, solver=solver, rate=rate, estimate_eigenvalue=False)
+            rows.append((solver, rate, res.energy, res.reaction, time.perf_counter() - t0))
+            print(f"{solver:>9} rate {rate:9.3e} mm/µs: {describe(res)}  {rows[-1][-1]:.1f} s", flush=True)
+    if figure:
+        _plot(figure, rows, reference)
+
+
+def _plot(path: str, rows, reference):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
+    for solver in ("fire", "quickmin"):
+        sel = [r for r in rows if r[0] == solver]
+        for ax, column in zip(axes, (2, 3)):
+            ax.semilogx([r[1] for r in sel], [r[column] for r in sel], "o-", label=solver)
+    for ax, value, label in zip(axes, (reference.energy, reference.reaction), ("U (kN·mm)", "reaction (kN)")):
+        ax.axhline(value, color="k", lw=0.8, ls="--", label="quasi-static path")
+        ax.set_xlabel("ramp rate (mm/µs)")
+        ax.set_ylabel(label)
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    print(f"figure: {path}")
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("part", choices=("protocols", "increments", "rates"))
+    parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
+    parser.add_argument("--figure", help="rates: write energy and reaction against rate to this PNG")
+    args = parser.parse_args()
+    if args.part == "protocols":
+        protocols()
+    elif args.part == "increments":
+        increments()
+    else:
+        rates(args.slow, args.figure)
+
+
+if __name__ == "__main__":
+    main()
