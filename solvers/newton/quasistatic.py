@@ -108,7 +108,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
         trial_lam = min(target, lam + step)
         if target - trial_lam < 1e-12:
             trial_lam = target
-        start = None
+        start, fell = None, False
         if warm_u is not None and trial_lam == target:
             start = warm_point(session.problem, ctx.model, warm_u, trial_lam)
             session.extras["warm_start"] = "path"
@@ -124,11 +124,17 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             if start is not None:
                 warm_u = None  # the neighbour's state did not lead here: load from our own
                 continue
-            step *= 0.5
-            if step < opts.min_increment:
-                raise Failure(failure.reason, f"increment below min_increment at load factor {lam:.4f}")
-            continue
-        if start is None and _jumped(session, point, predicted, trial):
+            if step > opts.locate_tolerance:
+                step *= 0.5
+                continue
+            # located to locate_tolerance: the branch ends here (a fold); let the structure fall
+            predicted, trial = _settle(session, history, trial_lam, failure)
+            events.append(_event(lo=lam, hi=trial_lam, before=predicted, after=trial, min_eigenvalue=None,
+                                 kind="fold"))
+            ctx.monitor.note(f"no equilibrium near the branch past load factor {lam:.4f}: settled at {trial_lam:.4f}")
+            budget_end = ctx.counts.iterations + opts.level_iterations
+            fell = True
+        if start is None and not fell and _jumped(session, point, predicted, trial):
             if step > opts.locate_tolerance:  # approach the end of the branch in smaller increments
                 step *= 0.5
                 continue
@@ -142,9 +148,26 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             budget_end = ctx.counts.iterations + opts.level_iterations
         ctx.counts.increments += 1
         history = (history + [(trial_lam, trial.u)])[-2:]
+        step = min(target - trial_lam, 2.0 * (trial_lam - lam))  # after a cut, grow back gradually
         lam, point = trial_lam, trial
-        step = target - lam
     return lam, point, certificate, history
+
+
+def _settle(session: Session, history, lam: float, failure: Failure):
+    """Newton with the snap budget at ``lam`` from the predictor: the stable state the structure
+    falls into where its branch has ended. (predictor point, settled point), or the failure."""
+    ctx, opts = session.ctx, session.opts
+    start = predict(ctx, history, lam)
+    ctx.lin.invalidate()
+    ctx.iteration_limit = ctx.counts.iterations + opts.snap_iterations
+    try:
+        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+    except Failure as settling:
+        if settling.reason == "callback":
+            raise
+        raise Failure(failure.reason, f"no equilibrium at load factor {lam:.4f} within snap_iterations "
+                                      f"({settling.reason})") from None
+    return start, point
 
 
 def _locate_and_snap(session: Session, lo: float, stable: Point, history, hi: float, unstable: Point, events,
