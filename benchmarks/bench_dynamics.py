@@ -74,7 +74,7 @@ def accuracy_table(steps_limit: int | None):
     print("Newton by rtol (cold: pattern analysis included):")
     for rtol, res, seconds, error in newton_runs:
         print(f"  rtol {rtol:.0e}: {res.reason:10s} energy error {error:.2e}  "
-              f"iterations {res.stats.get('iterations')}  {seconds:.3f} s")
+              f"iterations {res.iterations}  {seconds:.3f} s")
     print()
     print("damped dynamics with the paper's parameters (dt 0.02, dmax 0.02, m 1, etol 1e-8, rate 1e-4):")
     header = (f"{'solver':>9} {'reason':>10} {'steps':>8} {'sim us':>8} {'seconds':>8} {'energy err':>10} "
