@@ -3,7 +3,7 @@ must be, and how damped dynamics approach it as the ramp slows.
 
 Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job, both protocols (~2 min)
      .venv/bin/python benchmarks/bench_quasistatic.py increments    # path increment convergence (~3 min)
-     .venv/bin/python benchmarks/bench_quasistatic.py rates [--slow] [--figure docs/rates.png]
+     .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
 "increments" and "rates" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm.
@@ -91,30 +91,30 @@ def _case_names():
     return cases.names()
 
 
-def rates(slow: bool, figure: str | None):
+def rates(solvers, slow: bool, figure: str | None):
     scene = main_job_scene()
     chi = table_design(scene)
     reference = dn.analyze(scene, chi=chi, path_increment=INCREMENTS[-1], estimate_eigenvalue=False)
     print(f"quasi-static path, increment {INCREMENTS[-1]}: {describe(reference)}")
     rows = []
-    for solver in ("fire", "quickmin"):
+    for solver in solvers:
         for rate in RATES + (SLOW_RATES if slow else ()):
             t0 = time.perf_counter()
             res = dn.analyze(scene, chi=chi, solver=solver, rate=rate, estimate_eigenvalue=False)
             rows.append((solver, rate, res.energy, res.reaction, time.perf_counter() - t0))
             print(f"{solver:>9} rate {rate:9.3e} mm/µs: {describe(res)}  {rows[-1][-1]:.1f} s", flush=True)
     if figure:
-        _plot(figure, rows, reference)
+        _plot(figure, rows, reference, solvers)
 
 
-def _plot(path: str, rows, reference):
+def _plot(path: str, rows, reference, solvers):
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5))
-    for solver in ("fire", "quickmin"):
+    for solver in solvers:
         sel = [r for r in rows if r[0] == solver]
         for ax, column in zip(axes, (2, 3)):
             ax.semilogx([r[1] for r in sel], [r[column] for r in sel], "o-", label=solver)
@@ -131,6 +131,8 @@ def _plot(path: str, rows, reference):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", choices=("protocols", "increments", "rates"))
+    parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
+                        help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
     parser.add_argument("--figure", help="rates: write energy and reaction against rate to this PNG")
     args = parser.parse_args()
@@ -139,7 +141,7 @@ def main():
     elif args.part == "increments":
         increments()
     else:
-        rates(args.slow, args.figure)
+        rates(args.solvers, args.slow, args.figure)
 
 
 if __name__ == "__main__":
