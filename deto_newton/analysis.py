@@ -17,7 +17,7 @@ def solver_spec(name: str) -> SolverSpec:
     try:
         return get_solver(name)
     except UnknownSolver as error:
-        raise SceneError("solver", name, str(error).split(" is ", 1)[1]) from None
+        raise SceneError("solver", name, error.reason) from None
 
 
 def solver_settings(scene: Scene, solver: str, **options):

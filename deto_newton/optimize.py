@@ -117,7 +117,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         analysed_chi = state.chi
         problem = equilibrium_problem(scene, analysed_chi)
         result = analyze_problem(problem, scene, solver=spec.name, workspace=workspace,
-                                 **_warm(state, warm_start, protocol), **_step_options(settings, solver_options))
+                                 **_warm(state, warm_start, protocol), **_step_options(solver_options))
         if not result.converged:
             reason = "equilibrium-failed"
             break
@@ -162,11 +162,10 @@ def _warm(state: OptimizationState, enabled: bool, protocol: str) -> dict:
     return {}
 
 
-def _step_options(settings, solver_options: dict) -> dict:
-    """A step's solver options: the certificate's eigenvalue estimate only where it was asked for."""
-    if "estimate_eigenvalue" in solver_options or not hasattr(settings, "estimate_eigenvalue"):
-        return solver_options
-    return {**solver_options, "estimate_eigenvalue": False}
+def _step_options(solver_options: dict) -> dict:
+    """A step's solver options: the certificate's eigenvalue estimate only where it was asked for
+    (every options type has ``estimate_eigenvalue``; the final analysis keeps its default)."""
+    return {"estimate_eigenvalue": False, **solver_options}
 
 
 def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], None]:

@@ -390,7 +390,7 @@ def _read_solver(ctx: ParseContext, raw: Mapping) -> dict:
     try:
         name = get_solver(name).name
     except UnknownSolver as error:
-        raise ctx.error("solver.name", table["name"], str(error).split(" is ", 1)[1]) from None
+        raise ctx.error("solver.name", table["name"], error.reason) from None
     out = {"name": name}
     for solver in solver_names():
         sub = table.get(solver, {})

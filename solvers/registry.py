@@ -58,8 +58,9 @@ class UnknownSolver(ValueError):
     def __init__(self, name):
         close = closest_name(str(name), SOLVERS)
         hint = f" (did you mean {close!r}?)" if close else ""
-        super().__init__(f"solver {name!r} is unknown{hint}; allowed: {', '.join(SOLVERS)}")
         self.name = name
+        self.reason = f"is unknown{hint}; allowed: {', '.join(SOLVERS)}"  # what follows the name in messages
+        super().__init__(f"solver {name!r} {self.reason}")
 
 
 def get_solver(name: str) -> SolverSpec:

@@ -143,7 +143,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             ctx.monitor.note(f"the branch ends near load factor {trial_lam:.4f}: jumped to another state")
         certificate = session.certify_converged(trial)
         if certificate.stable is False:
-            trial_lam, trial, certificate = _locate_and_snap(session, lam, point, history, trial_lam, trial,
+            trial_lam, trial, certificate = _locate_and_snap(session, lam, history, trial_lam, trial,
                                                              events, budget_end)
             budget_end = ctx.counts.iterations + opts.level_iterations
         ctx.counts.increments += 1
@@ -170,8 +170,7 @@ def _settle(session: Session, history, lam: float, failure: Failure):
     return start, point
 
 
-def _locate_and_snap(session: Session, lo: float, stable: Point, history, hi: float, unstable: Point, events,
-                     budget_end):
+def _locate_and_snap(session: Session, lo: float, history, hi: float, unstable: Point, events, budget_end):
     """Bisect λ in (lo, hi] to the first unstable state, snap there; (λ, settled point, certificate)."""
     opts = session.opts
     while hi - lo > opts.locate_tolerance:
@@ -187,7 +186,7 @@ def _locate_and_snap(session: Session, lo: float, stable: Point, history, hi: fl
         if session.certify_converged(p_mid).stable is False:
             hi, unstable = mid, p_mid
         else:
-            lo, stable = mid, p_mid
+            lo = mid
             history = (history + [(mid, p_mid.u)])[-2:]
     settled, certificate, min_eigenvalue = _snap(session, hi, unstable)
     event = _event(lo=lo, hi=hi, before=unstable, after=settled, min_eigenvalue=min_eigenvalue)

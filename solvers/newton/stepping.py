@@ -18,8 +18,6 @@ from ..problem import EquilibriumProblem
 from ..result import make_result
 from ..stability import (LDLT_BACKEND, LLT_BACKEND, NOT_CHECKED, StabilityCertificate, certify,
                          certify_from_factor)
-
-CERTIFICATE_BACKENDS = (LLT_BACKEND, LDLT_BACKEND)
 from .events import Failure, Monitor
 from .iteration import Context, check_convergence, iterate
 from .linesearch import cap_factor, largest_nodal
@@ -27,6 +25,8 @@ from .model import Model, Point
 from .options import NewtonOptions
 from .path import PATH_INCREMENT, PathRecorder
 from .tangent import Linearisation
+
+CERTIFICATE_BACKENDS = (LLT_BACKEND, LDLT_BACKEND)
 
 
 def default_atol(problem: EquilibriumProblem) -> float:
@@ -39,12 +39,9 @@ def default_atol(problem: EquilibriumProblem) -> float:
     return value if np.isfinite(value) else 0.0
 
 
-def _backend_and_assembler(problem: EquilibriumProblem, linear_solver, workspace: Workspace | None):
-    """Backend object and assembler: the workspace's (a new one when None) for a backend name."""
-    if workspace is None:
-        workspace = Workspace(problem)
-    else:
-        workspace.check(problem)
+def _backend_and_assembler(problem: EquilibriumProblem, linear_solver, workspace: Workspace):
+    """Backend object and assembler of ``workspace`` (checked against the problem's pattern)."""
+    workspace.check(problem)
     if isinstance(linear_solver, str):
         return workspace.backend(linear_solver, get_linear_solver), workspace.assembler
     return get_linear_solver(linear_solver), workspace.assembler
