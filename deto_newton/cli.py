@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from .plots import plot_force_displacement
 from .potentials import potential_names
 from .run_output import PATH_POINTS, force_displacement, write_run, write_step_dump
 from .scene import load_case
+from . import study
 
 
 def describe_equilibrium(result) -> str:
@@ -115,6 +117,50 @@ def _cmd_analyze(args) -> int:
     return 0 if result.converged else 1
 
 
+def _study_scene(args):
+    scene = _load(args)
+    out = Path(args.out) if args.out else Path("runs") / f"study-{args.study}-{scene.name}-{scene.material.potential}"
+    command = shlex.join(["deto", "study", args.study, args.case]
+                         + (["--material", args.material] if args.material else [])
+                         + [f"--set={pair}" for pair in args.set]
+                         + (["--design", args.design] if getattr(args, "design", None) else [])
+                         + ["--out", str(out)] + (["--quick"] if args.quick else []))
+    print(f"deto: study {args.study} of {scene.name} ({scene.n_particles} particles, {scene.material.potential}), "
+          f"plan {'quick' if args.quick else 'full'}, output {out}", flush=True)
+    return scene, out, command
+
+
+def _study_design(args, scene):
+    if not args.design:
+        return None
+    data = read_design_npz(args.design)
+    if "chi" not in data:
+        raise CommandError(f"--design {args.design}: the file has no 'chi' array")
+    if data["chi"].shape != (scene.n_particles,):
+        raise CommandError(f"--design {args.design}: chi has shape {data['chi'].shape}; the scene {scene.name} "
+                           f"needs ({scene.n_particles},), one value per particle (--set nelx=.. nely=.. to match)")
+    return data["chi"]
+
+
+def _cmd_study_accuracy(args) -> int:
+    scene, out, command = _study_scene(args)
+    plan = study.PLANS["quick" if args.quick else "full"]
+    result = study.accuracy_study(scene, plan, _study_design(args, scene))
+    files = study.write_accuracy(out, result, command)
+    failed = [text for holds, text in result.facts.values() if not holds]
+    print(f"deto: accuracy study done in {result.seconds:.0f} s; " + ", ".join(str(f) for f in files.values())
+          + "".join(f"\ndeto: does not hold: {text}" for text in failed))
+    return 0
+
+
+def _cmd_study_effects(args) -> int:
+    scene, out, command = _study_scene(args)
+    result = study.effects_study(scene, **study.EFFECTS_PLANS["quick" if args.quick else "full"])
+    files = study.write_effects(out, result, command)
+    print(f"deto: effects study done in {result.seconds:.0f} s; " + ", ".join(str(f) for f in files.values()))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deto", description="Discrete Element Topology Optimisation with sparse Newton.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -142,6 +188,23 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--design", help="design.npz of an earlier run (default: chi = f everywhere)")
     ana.add_argument("--plot", help="write the force–displacement curve to this PNG")
     ana.set_defaults(func=_cmd_analyze)
+
+    studies = sub.add_parser("study", help="what accuracy costs in time; what each effect costs")
+    kinds = studies.add_subparsers(dest="study", required=True)
+    for name, func, text in (("accuracy", _cmd_study_accuracy, "Newton against FIRE and quick-min: error against time"),
+                             ("effects", _cmd_study_effects, "the cost of each effect, with and without")):
+        p = kinds.add_parser(name, help=text)
+        p.add_argument("case", nargs="?", default="three_support_top", help="case name, TOML or DETO2D file "
+                                                                            "(default three_support_top)")
+        p.add_argument("--material", choices=potential_names(), help="bond potential (overrides the case)")
+        p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a scene setting, e.g. --set nelx=45 --set nely=15 (repeatable)")
+        p.add_argument("--out", help="output folder (default runs/study-STUDY-CASE-MATERIAL)")
+        p.add_argument("--quick", action="store_true", help="the quick plan (a few minutes)")
+        if name == "accuracy":
+            p.add_argument("--design", help="design.npz whose chi is the optimised design (default: a short "
+                                            "optimisation)")
+        p.set_defaults(func=func)
     return parser
 
 

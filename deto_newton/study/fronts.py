@@ -1,0 +1,53 @@
+"""Pareto fronts of error against time, and the time each solver needs to reach an accuracy."""
+from __future__ import annotations
+
+import math
+
+ERRORS = {  # CSV column -> what it measures
+    "energy_error": "relative error in U against the quasi-static reference",
+    "own_energy_error": "relative error in U against the exact equilibrium of the run's own branch",
+}
+
+
+def _finite(row: dict, key: str) -> bool:
+    value = row.get(key)
+    return value is not None and math.isfinite(value)
+
+
+def pareto_front(rows: list[dict], error: str) -> list[dict]:
+    """The runs no other run beats in both time and ``error``, fastest first."""
+    front, best = [], math.inf
+    for row in sorted((r for r in rows if _finite(r, error)), key=lambda r: (r["seconds"], r[error])):
+        if row[error] < best:
+            front.append(row)
+            best = row[error]
+    return front
+
+
+def time_to_reach(rows: list[dict], error: str, level: float) -> float | None:
+    """The shortest wall time of a converged run with ``error`` <= ``level`` (None: no run did)."""
+    times = [r["seconds"] for r in rows if r["converged"] and _finite(r, error) and r[error] <= level]
+    return min(times) if times else None
+
+
+def headline_ratios(rows: list[dict], error: str, levels, baseline: str = "newton") -> list[dict]:
+    """Per accuracy level: each solver's time to reach it, and that time ÷ the baseline's."""
+    solvers = sorted({r["solver"] for r in rows}, key=lambda s: (s != baseline, s))
+    table = []
+    for level in levels:
+        times = {s: time_to_reach([r for r in rows if r["solver"] == s], error, level) for s in solvers}
+        base = times.get(baseline)
+        ratios = {s: (t / base if t is not None and base else None) for s, t in times.items() if s != baseline}
+        table.append({"level": level, "times": times, "ratios": ratios})
+    return table
+
+
+def reaches_before(rows: list[dict], error: str, fast_level: float, slow_level: float,
+                   baseline: str = "newton") -> bool:
+    """True when ``baseline`` reaches ``fast_level`` sooner than any other solver reaches ``slow_level``."""
+    base = time_to_reach([r for r in rows if r["solver"] == baseline], error, fast_level)
+    if base is None:
+        return False
+    others = [time_to_reach([r for r in rows if r["solver"] == s], error, slow_level)
+              for s in {r["solver"] for r in rows} - {baseline}]
+    return all(t is None or base < t for t in others)

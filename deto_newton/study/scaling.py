@@ -1,0 +1,49 @@
+"""Scaling over N: time per analysis of the uniform design at fixed settings, fitted exponents."""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+
+from ..analysis import analyze
+from ..scene import Scene
+from .accuracy import describe, relative
+from .progress import progress
+
+
+def scaling_runs(scene: Scene, sizes, settings, log=sys.stderr) -> list[dict]:
+    """One row per (size, setting) with N ≤ the setting's limit; χ = f, the scene's imposed load."""
+    rows = []
+    for nelx, nely in sizes:
+        sized = scene.with_overrides(nelx=nelx, nely=nely)
+        n = sized.n_particles
+        newton_energy = None
+        for setting, largest in settings:
+            if n > largest:
+                continue
+            res = analyze(sized, None, solver=setting.solver, **setting.kwargs)
+            if setting.solver == "newton":
+                newton_energy = res.energy
+            rows.append({
+                "section": "scaling", "design": "uniform", "n_particles": n, "nelx": nelx, "nely": nely,
+                "solver": setting.solver, "setting": setting.label, **setting.kwargs, "seconds": res.seconds,
+                "iterations": res.iterations, "force_evaluations": res.force_evaluations,
+                "factorisations": res.factorisations, "converged": res.converged, "reason": res.reason,
+                "protocol": res.protocol, "stable": res.stable, "snaps": len(res.events), "energy": res.energy,
+                "energy_difference_to_newton": None if newton_energy is None else relative(res.energy, newton_energy),
+            })
+            progress(log, f"[scaling N={n}] {setting.label}: {res.seconds:.2f} s, U {res.energy:.9g} kN·mm, "
+                          f"{describe(res)}")
+    return rows
+
+
+def fitted_exponents(rows: list[dict]) -> dict[str, float]:
+    """Per setting, the slope b of log(seconds) = a + b·log(N) over its sizes (two or more)."""
+    exponents = {}
+    for label in dict.fromkeys(r["setting"] for r in rows):
+        own = [r for r in rows if r["setting"] == label and r["converged"]]
+        if len({r["n_particles"] for r in own}) >= 2:
+            n = np.log([r["n_particles"] for r in own])
+            t = np.log([r["seconds"] for r in own])
+            exponents[label] = float(np.polyfit(n, t, 1)[0])
+    return exponents
