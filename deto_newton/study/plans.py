@@ -65,7 +65,7 @@ QUICKMIN_TABLE2 = Setting.of("quickmin", **TABLE2)
 FULL = AccuracyPlan(
     name="full",
     newton=newton_grid((1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12), (0.05, 0.025, 0.0125)),
-    damped=(*damped_grid((1e-4, 1e-6, 1e-8, 1e-10), (5e-5, 2.5e-5), solvers=("fire",)),
+    damped=(*damped_grid((1e-4, 1e-8, 1e-10), (5e-5, 2.5e-5), solvers=("fire",)),
             *damped_grid((1e-4, 1e-8), (5e-5,), solvers=("quickmin",))),
     reference={"rtol": 1e-12, "path_increment": 0.00625},
     reference_check={"rtol": 1e-12, "path_increment": 0.003125},

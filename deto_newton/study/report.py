@@ -8,7 +8,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from ..output import atomic_write, package_versions, write_history_csv
-from .accuracy import BRANCH_RTOL, describe
+from .accuracy import BRANCH_RTOL, describe, relative
 from .fronts import ERRORS, headline_ratios, pareto_front
 from .optimisation import SOLID
 
@@ -122,6 +122,22 @@ def _ratio_lines(rows: list[dict], error: str) -> list[str]:
     return _table(header, lines)
 
 
+def states_reached(rows: list[dict], reference_energy: float) -> list[list]:
+    """The distinct equilibria the runs ended in (polished U equal to BRANCH_RTOL), with who reached each."""
+    states = []
+    for r in sorted((r for r in rows if r["polished_energy"] is not None), key=lambda r: r["polished_energy"]):
+        if not states or relative(r["polished_energy"], states[-1][0]) >= BRANCH_RTOL:
+            states.append((r["polished_energy"], []))
+        states[-1][1].append(r)
+    unpolished = [r for r in rows if r["polished_energy"] is None]
+    lines = [[f"{energy:.10g}", "yes" if relative(energy, reference_energy) < BRANCH_RTOL else "no",
+              ", ".join(f"{s} {sum(r['solver'] == s for r in runs)}" for s in dict.fromkeys(r["solver"] for r in runs)),
+              "; ".join(sorted({_state(r) for r in runs}))] for energy, runs in states]
+    if unpolished:
+        lines.append(["not polished", "–", ", ".join(r["setting"] for r in unpolished), ""])
+    return lines
+
+
 def accuracy_summary(study, command: str) -> str:
     """summary.md of an accuracy study."""
     scene, plan = study.scene, study.plan
@@ -149,6 +165,15 @@ def accuracy_summary(study, command: str) -> str:
         own = [r for r in study.equilibrium if r["design"] == ref.design]
         for error, meaning in ERRORS.items():
             out += [f"**{ref.design} design, {meaning}**", ""] + _ratio_lines(own, error) + [""]
+    out += ["## Which state each run ended in", "",
+            "The runs' states polished by Newton (full-load continuation at the reference's rtol), grouped "
+            f"where their U agree to {BRANCH_RTOL:g}: each line is one equilibrium, with the number of runs "
+            "of each solver that ended there and the certificates of those runs' own states.", ""]
+    for ref in study.references:
+        own = [r for r in study.equilibrium if r["design"] == ref.design]
+        out += [f"**{ref.design} design**", ""]
+        out += _table(["polished U kN·mm", "reference's", "runs", "their states"],
+                      states_reached(own, ref.result.energy)) + [""]
     out += ["## Facts (asserted by tests/test_study.py on the quick plan)", ""]
     out += [f"- {'holds' if holds else 'DOES NOT HOLD'}: {text}" for holds, text in study.facts.values()]
     out += ["", "## Every equilibrium run", "",
