@@ -48,7 +48,9 @@ locates by bisection anyway. The tolerance scales with the design: a uniform gre
 
 The factorisations use the workspace's backends under names of their own (:data:`LLT_BACKEND`,
 :data:`LDLT_BACKEND`), so their symbolic analyses are reused from call to call and Newton's
-own factor is never touched.
+own factor is never touched. The path's per-level certificates do the same test with Newton's
+backend instead (``Session.certify_converged``: the shifted LLᵀ of :func:`certificate_tolerance`,
+then :func:`count_negative_pivots`), and its factor serves the next level's predictor.
 """
 from __future__ import annotations
 
@@ -175,14 +177,14 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
     if not np.all(np.isfinite(matrix.data)):
         return StabilityCertificate(None, None, None, None, 0.0, "non-finite", time.perf_counter() - t0)
     scale = float(np.max(np.abs(diagonal)))
-    tolerance = relative_tolerance * scale if scale > 0 else float(np.finfo(float).tiny)
+    tolerance = certificate_tolerance(diagonal, relative_tolerance)
 
     llt = workspace.backend(LLT_BACKEND, lambda name: Cholmod(mode="supernodal"))
     try:
         llt.factorize(matrix, shift=tolerance)
         negatives, method = 0, "cholesky-shift"
     except NotPositiveDefinite:
-        negatives, method = _count_negative_pivots(workspace, matrix, tolerance), "ldlt"
+        negatives, method = count_negative_pivots(workspace, matrix, tolerance), "ldlt"
 
     value = mode = None
     if estimate_eigenvalue:
@@ -208,7 +210,15 @@ def _lower_tangent(workspace: Workspace, problem: EquilibriumProblem, coefficien
     return matrix, data[diagonal_slots]
 
 
-def _count_negative_pivots(workspace: Workspace, matrix: sp.csc_matrix, tolerance: float) -> int:
+def certificate_tolerance(diagonal: np.ndarray, relative_tolerance: float) -> float:
+    """tol = ``relative_tolerance`` × max |K_ii| (kN/mm): eigenvalues below −tol are instabilities."""
+    scale = float(np.max(np.abs(diagonal))) if len(diagonal) else 0.0
+    return relative_tolerance * scale if scale > 0 else float(np.finfo(float).tiny)
+
+
+def count_negative_pivots(workspace: Workspace, matrix: sp.csc_matrix, tolerance: float) -> int:
+    """Eigenvalues of the lower-triangle ``matrix`` below −``tolerance``: the negative pivots of the
+    LDLᵀ of matrix + tolerance·I (Sylvester), with the workspace's :data:`LDLT_BACKEND`."""
     ldlt = workspace.backend(LDLT_BACKEND, lambda name: _LDLt())
     shift = tolerance
     for _ in range(4):  # an exactly zero pivot at this shift: nudge it
@@ -312,35 +322,3 @@ def _normalised_mode(mode: np.ndarray) -> np.ndarray:
     if mode[int(np.argmax(np.abs(mode)))] < 0:
         mode = -mode
     return mode
-
-
-def certify_from_factor(problem: EquilibriumProblem, state_now, tension_now, factored_coefficients,
-                        relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE) -> StabilityCertificate | None:
-    """A stable certificate at a converged state from the positive-definite factor of the TRUE
-    tangent at a nearby iterate, or None when that does not prove it.
-
-    Weyl: λ_min(K_now) ≥ λ_min(K_factored) − ‖K_now − K_factored‖₂ > −‖ΔK‖₂, and ‖ΔK‖₂ is at most
-    its largest absolute row sum (Gershgorin), summed bond block by bond block without assembling.
-    When that bound is below the tolerance the state is stable in the sense of :func:`certify`,
-    at the cost of one vectorised pass instead of a factorisation.
-    """
-    t0 = time.perf_counter()
-    now = block_coefficients(problem, state_now, tension_now, projected=False)
-    a, b, c = now
-    i, j, n = problem.bonds[:, 0], problem.bonds[:, 1], problem.n_particles
-    diagonal = np.concatenate([np.bincount(i, a, n) + np.bincount(j, a, n), np.bincount(i, c, n) + np.bincount(j, c, n)])
-    scale = float(np.max(np.abs(diagonal[_free_order(problem)]))) + float(problem.grounding_stiffness)
-    tolerance = relative_tolerance * scale
-    da, db, dc = (np.abs(x - y) for x, y in zip(now, factored_coefficients))
-    row_x, row_y = 2.0 * (da + db), 2.0 * (db + dc)  # each bond block enters its two particles' rows twice
-    bound = max(float(np.max(np.bincount(i, row_x, n) + np.bincount(j, row_x, n))),
-                float(np.max(np.bincount(i, row_y, n) + np.bincount(j, row_y, n)))) if len(a) else 0.0
-    if not (np.isfinite(bound) and bound < tolerance):
-        return None
-    return StabilityCertificate(True, 0, None, None, tolerance, "newton-factor", time.perf_counter() - t0)
-
-
-def _free_order(problem: EquilibriumProblem) -> np.ndarray:
-    """Indices into [x-diagonals of all particles, y-diagonals of all particles] of the free DOFs."""
-    free = problem.free_dofs
-    return np.where(free % 2 == 0, free // 2, problem.n_particles + free // 2)

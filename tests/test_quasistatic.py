@@ -116,6 +116,39 @@ def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
     assert warm.energy == pytest.approx(first.energy, rel=1e-10) and warm.iterations < first.iterations
 
 
+def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
+    """level_rtol (1e-6) at the levels before the last, rtol at the last: the same snaps, the same
+    answer to rtol, converged to rtol, and fewer iterations than every level at rtol."""
+    problem = weak_column(0.2)
+    loose = newton.solve(problem)
+    tight = newton.solve(problem, level_rtol=newton.NewtonOptions().rtol)
+    assert loose.converged and tight.converged and loose.stable is True
+    assert [e.kind for e in loose.events] == [e.kind for e in tight.events] == ["unstable-branch"]
+    assert abs(loose.events[0].load_factor - tight.events[0].load_factor) <= 1e-3
+    assert loose.energy == pytest.approx(tight.energy, rel=1e-9)
+    assert loose.reaction == pytest.approx(tight.reaction, rel=1e-9)
+    # the column may bow to either side (a symmetric bifurcation), as far either way
+    assert np.max(np.abs(loose.displacements[:, 0])) == pytest.approx(np.max(np.abs(tight.displacements[:, 0])), rel=1e-6)
+    assert loose.stats["relative_residual"] <= newton.NewtonOptions().rtol
+    assert loose.iterations < tight.iterations
+
+
+def test_every_level_certificate_agrees_with_the_independent_one():
+    """The path certifies each level with Newton's own backend (the factor is then held for the
+    next level); solvers.stability.certify, on its own backends, gives the same verdicts."""
+    from solvers.stability import certify
+
+    problem = weak_column(0.2)
+    result = newton.solve(problem)
+    states = result.stats["path_states"]
+    verdicts = [certify(problem, u, estimate_eigenvalue=False).stable for u in states]
+    assert all(verdicts)  # every level's state, snapped where it had to, is stable
+    # the unstable straight state at full load is called unstable by both routes
+    straight = newton.solve(problem, protocol="continuation")
+    assert straight.stable is False and certify(problem, straight.displacements).stable is False
+    assert result.factorisations >= len(states)  # the level certificates are Newton's factorisations
+
+
 def test_damped_dynamics_results_carry_a_certificate_too():
     scene = dn.load_case("three_support_top", material="weak", nelx=12, nely=6)
     res = dn.analyze(scene, chi=0.3, solver="fire", rate=1e-3)
@@ -127,6 +160,8 @@ def test_bad_path_options_are_named():
     problem = von_mises_truss()
     with pytest.raises(ValueError, match="protocol = 'quasi'"):
         newton.solve(problem, protocol="quasi")
+    with pytest.raises(ValueError, match="level_rtol"):
+        newton.solve(problem, level_rtol=0.0)
     with pytest.raises(ValueError, match="warm_start is a full-load continuation"):
         newton.solve(problem, warm_start=np.zeros(problem.n_dofs))
     with pytest.raises(ValueError, match=r"warm_path must be \(40, 8\)"):

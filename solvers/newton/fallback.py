@@ -58,6 +58,7 @@ def solve_with_fallback(problem: EquilibriumProblem, opts: NewtonOptions, *, wor
     chosen.stats = {**chosen.stats, "fallback": record}
     if chosen is polished:  # FIRE's ramp, then a full-load Newton polish: not the quasi-static path
         chosen.protocol = f"{first.protocol} + fire fallback"
+        chosen.events = first.events  # the snaps the path met before it gave up
     chosen.iterations = first.iterations + polished.iterations  # Newton's; FIRE's steps are in the record
     for name in ("force_evaluations", "factorisations", "solves"):
         setattr(chosen, name, sum(getattr(r, name) for r in (first, dynamics, polished)))

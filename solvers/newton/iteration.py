@@ -57,6 +57,7 @@ class Context:
     counts: Counts = field(default_factory=Counts)
     convergence: Convergence | None = None
     iteration_limit: int | None = None  # counts.iterations at which to stop (None: options.max_iterations)
+    rtol: float | None = None  # residual tolerance now (None: options.rtol)
 
 
 def check_convergence(ctx: Context, point: Point, decrement: float) -> tuple[float, float, float]:
@@ -65,7 +66,7 @@ def check_convergence(ctx: Context, point: Point, decrement: float) -> tuple[flo
     r = model.residual(point)
     rnorm = float(np.max(np.abs(r[model.free])))
     scale = model.force_scale(point)
-    relative_part = ctx.options.rtol * scale
+    relative_part = (ctx.options.rtol if ctx.rtol is None else ctx.rtol) * scale
     tol = relative_part + ctx.atol
     ctx.convergence = Convergence(
         residual_norm=rnorm, force_scale=scale, tolerance=tol, energy_decrement=decrement,

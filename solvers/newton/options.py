@@ -16,9 +16,9 @@ class NewtonOptions:
     """Settings of :func:`solvers.newton.solve` (units: kN, mm; fractions are dimensionless).
 
     ``protocol="path"`` (default) follows the quasi-static path (DESIGN.md, "Which
-    equilibrium"): load levels λ = k·path_increment, each converged and certified, a loss of
-    stability located by bisection to ``locate_tolerance`` and the snap taken along the
-    unstable mode. ``"continuation"`` is plain incremental loading (a warm start: one full-load
+    equilibrium"): load levels λ = k·path_increment, each converged (to ``level_rtol``; the
+    last, the answer, to ``rtol``) and certified, a loss of stability located by bisection to
+    ``locate_tolerance`` and the snap taken along the unstable mode. ``"continuation"`` is plain incremental loading (a warm start: one full-load
     increment from a neighbouring design's state), certified only at the end.
     """
 
@@ -26,11 +26,12 @@ class NewtonOptions:
     path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
     locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
     level_iterations: int = 2000  # Newton iterations per load level of the path (sub-increments included)
-    snap_iterations: int = 1000  # Newton iterations allowed to settle after a snap
+    snap_iterations: int = 200  # Newton iterations allowed to settle after a snap (then: the fallback)
     certify: bool = True  # stability certificate of the final state (the path certifies every level)
     estimate_eigenvalue: bool = True  # the certificate's smallest eigenvalue and mode (inertia alone: False)
     certificate_tolerance: float = DEFAULT_RELATIVE_TOLERANCE  # eigenvalues below −this × max K_ii: unstable
     rtol: float = 1e-10  # residual tolerance relative to the force scale
+    level_rtol: float = 1e-6  # ... at the path's load levels before the last (the last, the answer, uses rtol)
     atol: float | None = None  # absolute residual floor, kN (None: solvers.newton.default_atol)
     etol: float = 1e-8  # energy the last step left to gain, relative to the energy scale
     max_iterations: int = 500  # continuation: Newton iterations in total, over all increments
@@ -70,7 +71,7 @@ class NewtonOptions:
         require(self, "min_increment", self.min_increment <= self.max_increment, "must be <= max_increment")
         require(self, "fallback", self.fallback in FALLBACKS, "is unknown; allowed: 'fire' or None")
         require(self, "protocol", self.protocol in PROTOCOLS, f"is unknown; allowed: {', '.join(PROTOCOLS)}")
-        require_positive(self, "path_increment", "locate_tolerance", "certificate_tolerance")
+        require_positive(self, "path_increment", "locate_tolerance", "certificate_tolerance", "level_rtol")
         require(self, "path_increment", self.path_increment <= 1, "must be <= 1")
         require_count(self, "snap_iterations", "level_iterations")
         require_bool(self, "certify", "estimate_eigenvalue")

@@ -53,6 +53,7 @@ def follow_path(session: Session, warm_path=None):
     if session.path:
         session.path.start()
     for k, target in enumerate(levels):
+        ctx.rtol = None if k == len(levels) - 1 else max(opts.level_rtol, opts.rtol)  # the answer: rtol
         try:
             lam, point, certificate, history = _advance(session, lam, point, history, float(target),
                                                         None if warm is None else warm[k], events)
