@@ -30,16 +30,11 @@ def time_to_reach(rows: list[dict], error: str, level: float) -> float | None:
     return min(times) if times else None
 
 
-def headline_ratios(rows: list[dict], error: str, levels, baseline: str = "newton") -> list[dict]:
-    """Per accuracy level: each solver's time to reach it, and that time ÷ the baseline's."""
+def times_to_reach(rows: list[dict], error: str, levels, baseline: str = "newton") -> list[dict]:
+    """Per accuracy level, each solver's time to reach it (``baseline`` first; None: not reached)."""
     solvers = sorted({r["solver"] for r in rows}, key=lambda s: (s != baseline, s))
-    table = []
-    for level in levels:
-        times = {s: time_to_reach([r for r in rows if r["solver"] == s], error, level) for s in solvers}
-        base = times.get(baseline)
-        ratios = {s: (t / base if t is not None and base else None) for s, t in times.items() if s != baseline}
-        table.append({"level": level, "times": times, "ratios": ratios})
-    return table
+    return [{"level": level, "times": {s: time_to_reach([r for r in rows if r["solver"] == s], error, level)
+                                       for s in solvers}} for level in levels]
 
 
 def reaches_before(rows: list[dict], error: str, fast_level: float, slow_level: float,

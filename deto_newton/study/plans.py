@@ -56,6 +56,7 @@ class AccuracyPlan:
     optimisation: tuple  # Settings of the optimisation level; the first is the reference design
     scaling_sizes: tuple  # ((nelx, nely), ...)
     scaling: tuple  # ((Setting, largest N it runs at), ...)
+    note: str = ""  # what the plan leaves out to fit its time, for the summary
 
 
 NEWTON_DEFAULT = Setting.of("newton")
@@ -66,17 +67,23 @@ FULL = AccuracyPlan(
     name="full",
     newton=newton_grid((1e-2, 1e-4, 1e-6, 1e-8, 1e-10, 1e-12), (0.05, 0.025, 0.0125)),
     damped=(*damped_grid((1e-4, 1e-8, 1e-10), (5e-5, 2.5e-5), solvers=("fire",)),
-            *damped_grid((1e-4, 1e-8), (5e-5,), solvers=("quickmin",))),
+            *damped_grid((1e-8,), (5e-5,), solvers=("quickmin",))),
     reference={"rtol": 1e-12, "path_increment": 0.00625},
     reference_check={"rtol": 1e-12, "path_increment": 0.003125},
     design_steps=200,
     optimisation_lattice=(30, 10),
-    optimisation_steps=20,
+    optimisation_steps=10,
     optimisation=(NEWTON_DEFAULT, Setting.of("newton", protocol="continuation"),
                   FIRE_TABLE2, Setting.of("fire", etol=1e-8, rate=4e-4),
                   QUICKMIN_TABLE2, Setting.of("quickmin", etol=1e-8, rate=4e-4)),
     scaling_sizes=((45, 15), (90, 30), (180, 60), (300, 100)),
     scaling=((NEWTON_DEFAULT, 30_000), (FIRE_TABLE2, 11_000), (QUICKMIN_TABLE2, 3_000)),
+    note=("Sized to take about 15 minutes on 2 idle cores: quick-min (about 40 s per analysis at 2,685 "
+          "particles, whatever its etol: the ramp is 200,000 steps) runs at Table 2 and at half its rate only; "
+          "FIRE's etol sweep is 1e-4, 1e-8, 1e-10; the optimisation level stops at 10 OC steps on a 30 × 10 "
+          "copy of the scene (a damped-dynamics OC step there takes 2–7 s); scaling goes to about "
+          "30,000 particles for Newton, 11,000 for FIRE and 3,000 for quick-min (benchmarks/bench_newton.py "
+          "covers Newton to 269,850 with the full-load continuation)."),
 )
 
 QUICK = AccuracyPlan(
@@ -91,6 +98,7 @@ QUICK = AccuracyPlan(
     optimisation=(NEWTON_DEFAULT, FIRE_TABLE2, QUICKMIN_TABLE2),
     scaling_sizes=((24, 8), (45, 15)),
     scaling=((NEWTON_DEFAULT, 1_000), (FIRE_TABLE2, 1_000)),
+    note="The quick plan: a few settings per solver, no finer-increment check of the reference, small sizes.",
 )
 
 PLANS = {"full": FULL, "quick": QUICK}

@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 
 from ..output import atomic_write, package_versions, write_history_csv
 from .accuracy import BRANCH_RTOL, describe, relative
-from .fronts import ERRORS, headline_ratios, pareto_front
+from .fronts import ERRORS, pareto_front, times_to_reach
 from .optimisation import SOLID
 
 LEVELS = (1e-4, 1e-6, 1e-8, 1e-10)
@@ -109,16 +109,22 @@ def _table(header: list[str], lines: list[list]) -> list[str]:
             + ["| " + " | ".join(_num(v) if not isinstance(v, str) else v for v in line) + " |" for line in lines])
 
 
+def _ratio_cell(seconds: float | None, newton: float | None) -> str:
+    if newton is None:
+        return "– (Newton did not reach it)"
+    return "∞ (not reached)" if seconds is None else _num(seconds / newton)
+
+
 def _ratio_lines(rows: list[dict], error: str) -> list[str]:
-    table = headline_ratios(rows, error, LEVELS)
-    others = [s for s in table[0]["ratios"]] if table else []
+    table = times_to_reach(rows, error, LEVELS)
+    others = [s for s in table[0]["times"] if s != "newton"] if table else []
     header = ["error ≤", "newton s"] + [f"{s} s" for s in others] + [f"{s} ÷ newton" for s in others]
     lines = []
     for entry in table:
-        times, ratios = entry["times"], entry["ratios"]
+        times = entry["times"]
         lines.append([f"{entry['level']:.0e}", _num(times.get("newton"))]
                      + [_num(times[s]) if times[s] is not None else "not reached" for s in others]
-                     + [_num(ratios[s]) if ratios[s] is not None else "∞ (not reached)" for s in others])
+                     + [_ratio_cell(times[s], times.get("newton")) for s in others])
     return _table(header, lines)
 
 
@@ -145,7 +151,7 @@ def accuracy_summary(study, command: str) -> str:
     out = [f"# What accuracy costs in time: {scene.name}, {scene.material.potential}", "",
            "```", command, "```", "",
            f"{lat.nelx} × {lat.nely} lattice, {scene.n_particles} particles; plan `{plan.name}`; "
-           f"{study.seconds / 60:.1f} min on this machine; {provenance()}.", "",
+           f"{study.seconds / 60:.1f} min on this machine; {provenance()}.", "", plan.note, "",
            "## References (quasi-static path, Newton)", "",
            f"Newton with protocol path at {plan.reference}; the optimised design: {study.design_source}. "
            + (f"Checked against {plan.reference_check}: the column 'finer increment' is |ΔU|/U." if
