@@ -69,7 +69,8 @@ def test_every_run_states_its_protocol_and_certificate(accuracy):
     assert {r["protocol"] for r in rows if r["solver"] == "newton"} == {"path"}
     assert {r["protocol"] for r in rows if r["solver"] != "newton"} == {"ramp"}
     assert all(isinstance(r["stable"], bool) for r in rows)
-    assert all(isinstance(r["same_branch"], bool) for r in rows)
+    assert all(isinstance(r["same_branch"], bool) for r in rows if r["solver"] == "newton")
+    assert all((r["same_branch"] is None) == (r["polished_energy"] is None) for r in rows)
 
 
 def test_optimisation_level_and_scaling_rows(accuracy):

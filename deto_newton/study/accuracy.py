@@ -5,7 +5,8 @@ tolerance and a fine increment; every run is compared with it. A run's own conve
 is measured against its state polished by Newton (full-load continuation at the reference's
 rtol, started from the run's state), which is the exact equilibrium on the run's branch. The
 run is on the reference's branch when that polished state has the reference's energy to
-BRANCH_RTOL.
+BRANCH_RTOL. A polish that does not converge from the run's state leaves its branch unknown
+(Newton would restart from rest and report the continuation's state, not the run's).
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from .plans import Setting
 from .progress import progress
 
 BRANCH_RTOL = 1e-7  # polished energy within this (relative) of the reference's: same branch
+POLISH_ITERATIONS = 500  # Newton iterations a polish may take from the run's state
 
 
 @dataclass
@@ -70,10 +72,13 @@ def reference_state(scene: Scene, design: str, chi, options: dict, check: dict |
     return Reference(design, chi, result, settings, finer)
 
 
-def polish(scene: Scene, chi: np.ndarray, result: EquilibriumResult, rtol: float) -> EquilibriumResult:
-    """The exact equilibrium on ``result``'s branch: Newton at full load from its state."""
-    return analyze(scene, chi, solver="newton", protocol="continuation", warm_start=result.displacements,
-                   rtol=rtol, fallback=None, certify=False)
+def polish(scene: Scene, chi: np.ndarray, result: EquilibriumResult, rtol: float) -> EquilibriumResult | None:
+    """The exact equilibrium on ``result``'s branch: Newton at full load from its state (None when
+    that warm start does not converge; Newton would restart from rest, on no branch of the run's)."""
+    polished = analyze(scene, chi, solver="newton", protocol="continuation", warm_start=result.displacements,
+                       rtol=rtol, fallback=None, certify=False, warm_iterations=POLISH_ITERATIONS,
+                       max_iterations=POLISH_ITERATIONS)
+    return polished if polished.converged and polished.stats.get("warm_start") == "used" else None
 
 
 def field_errors(displacements: np.ndarray, reference: np.ndarray, where=None) -> tuple[float, float]:
@@ -96,7 +101,7 @@ def compare(scene: Scene, ref: Reference, setting: Setting, result: EquilibriumR
     polished = polish(scene, ref.chi, result, ref.options["rtol"])
     max_mm, rms_mm = field_errors(result.displacements, exact.displacements)
     solid_max_mm, solid_rms_mm = field_errors(result.displacements, exact.displacements, load_carrying(ref.chi))
-    own = polished.converged
+    own = polished is not None
     branch_mm = field_errors(polished.displacements, exact.displacements)[0] if own else None
     return {
         "section": "equilibrium", "design": ref.design, "n_particles": scene.n_particles,
@@ -126,7 +131,7 @@ def sweep(scene: Scene, ref: Reference, settings, log=sys.stderr) -> list[dict]:
         result = analyze(scene, ref.chi, solver=setting.solver, **setting.kwargs)
         row = compare(scene, ref, setting, result)
         rows.append(row)
-        branch = {True: "same branch", False: "OTHER branch", None: "branch unknown"}[row["same_branch"]]
+        branch = {True: "same branch", False: "OTHER branch", None: "branch unknown (polish failed)"}[row["same_branch"]]
         progress(log, f"[{ref.design} {k}/{len(settings)}] {setting.label}: {result.seconds:.2f} s, "
                        f"dU/U {row['energy_error']:.2e}, dR/R {row['reaction_error']:.2e}, {branch}, "
                        f"{describe(result)}")
