@@ -78,7 +78,8 @@ def polish(scene: Scene, chi: np.ndarray, result: EquilibriumResult, rtol: float
     polished = analyze(scene, chi, solver="newton", protocol="continuation", warm_start=result.displacements,
                        rtol=rtol, fallback=None, certify=False, warm_iterations=POLISH_ITERATIONS,
                        max_iterations=POLISH_ITERATIONS)
-    return polished if polished.converged and polished.stats.get("warm_start") == "used" else None
+    restarted = polished.stats.get("warm_start") == "failed, restarted cold"  # a linear solve takes none
+    return polished if polished.converged and not restarted else None
 
 
 def field_errors(displacements: np.ndarray, reference: np.ndarray, where=None) -> tuple[float, float]:

@@ -6,6 +6,7 @@ import subprocess
 from pathlib import Path
 
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullFormatter
 
 from ..output import atomic_write, package_versions, write_history_csv
 from .accuracy import BRANCH_RTOL, describe, relative
@@ -62,6 +63,7 @@ def plot_error_against_time(path: Path, rows: list[dict]) -> Path:
                         where="post", color=colour, marker="o", markersize=4, label=solver)
             ax.set_xscale("log")
             ax.set_yscale("log")
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel("wall time per analysis (s)")
             ax.set_ylabel("relative error in U")
             ax.set_title(f"{design} design, error {TITLES[error]}", fontsize=10)
