@@ -133,7 +133,7 @@ def sweep(scene: Scene, ref: Reference, settings, log=sys.stderr) -> list[dict]:
         row = compare(scene, ref, setting, result)
         rows.append(row)
         branch = {True: "same branch", False: "OTHER branch", None: "branch unknown (polish failed)"}[row["same_branch"]]
-        progress(log, f"[{ref.design} {k}/{len(settings)}] {setting.label}: {result.seconds:.2f} s, "
+        progress(log, f"[{ref.design} {k}/{len(settings)}] {setting.label}: {result.seconds:.3g} s, "
                        f"dU/U {row['energy_error']:.2e}, dR/R {row['reaction_error']:.2e}, {branch}, "
                        f"{describe(result)}")
     return rows

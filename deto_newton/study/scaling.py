@@ -32,7 +32,7 @@ def scaling_runs(scene: Scene, sizes, settings, log=sys.stderr) -> list[dict]:
                 "protocol": res.protocol, "stable": res.stable, "snaps": len(res.events), "energy": res.energy,
                 "energy_difference_to_newton": None if newton_energy is None else relative(res.energy, newton_energy),
             })
-            progress(log, f"[scaling N={n}] {setting.label}: {res.seconds:.2f} s, U {res.energy:.9g} kN·mm, "
+            progress(log, f"[scaling N={n}] {setting.label}: {res.seconds:.3g} s, U {res.energy:.9g} kN·mm, "
                           f"{describe(res)}")
     return rows
 
