@@ -23,6 +23,7 @@ from .plans import Setting
 from .progress import progress
 
 BRANCH_RTOL = 1e-7  # polished energy within this (relative) of the reference's: same branch
+POLISH_RTOL = 1e-10  # a polish's residual tolerance (tighter stalls on void-heavy states; U agrees to ~1e-15)
 POLISH_ITERATIONS = 500  # Newton iterations a polish may take from the run's state
 
 
@@ -72,12 +73,12 @@ def reference_state(scene: Scene, design: str, chi, options: dict, check: dict |
     return Reference(design, chi, result, settings, finer)
 
 
-def polish(scene: Scene, chi: np.ndarray, result: EquilibriumResult, rtol: float) -> EquilibriumResult | None:
+def polish(scene: Scene, chi: np.ndarray, result: EquilibriumResult) -> EquilibriumResult | None:
     """The exact equilibrium on ``result``'s branch: Newton at full load from its state (None when
     that warm start does not converge; Newton would restart from rest, on no branch of the run's)."""
     polished = analyze(scene, chi, solver="newton", protocol="continuation", warm_start=result.displacements,
-                       rtol=rtol, fallback=None, certify=False, warm_iterations=POLISH_ITERATIONS,
-                       max_iterations=POLISH_ITERATIONS)
+                       rtol=POLISH_RTOL, fallback=None, certify=False, warm_iterations=POLISH_ITERATIONS,
+                       max_iterations=POLISH_ITERATIONS, max_increment_iterations=POLISH_ITERATIONS)
     restarted = polished.stats.get("warm_start") == "failed, restarted cold"  # a linear solve takes none
     return polished if polished.converged and not restarted else None
 
@@ -99,7 +100,7 @@ def load_carrying(chi: np.ndarray) -> np.ndarray:
 def compare(scene: Scene, ref: Reference, setting: Setting, result: EquilibriumResult) -> dict:
     """One CSV row: the setting, the run's cost and its errors against the reference."""
     exact = ref.result
-    polished = polish(scene, ref.chi, result, ref.options["rtol"])
+    polished = polish(scene, ref.chi, result)
     max_mm, rms_mm = field_errors(result.displacements, exact.displacements)
     solid_max_mm, solid_rms_mm = field_errors(result.displacements, exact.displacements, load_carrying(ref.chi))
     own = polished is not None

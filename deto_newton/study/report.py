@@ -9,7 +9,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
 from ..output import atomic_write, package_versions, write_history_csv
-from .accuracy import BRANCH_RTOL, describe, relative
+from .accuracy import BRANCH_RTOL, POLISH_RTOL, describe, relative
 from .fronts import ERRORS, pareto_front, times_to_reach
 from .optimisation import SOLID
 
@@ -168,13 +168,13 @@ def accuracy_summary(study, command: str) -> str:
             "(Newton: any rtol / path_increment of the sweep; damped: any etol / rate). "
             "'Against the reference' counts the branch: a run that ends in another stable state never "
             "reaches a small error. 'Own branch' is the convergence error alone: the run's U against the "
-            "exact equilibrium nearest its state (Newton polish at the reference's rtol).", ""]
+            f"exact equilibrium nearest its state (Newton polish, rtol {POLISH_RTOL:g}).", ""]
     for ref in study.references:
         own = [r for r in study.equilibrium if r["design"] == ref.design]
         for error, meaning in ERRORS.items():
             out += [f"**{ref.design} design, {meaning}**", ""] + _ratio_lines(own, error) + [""]
     out += ["## Which state each run ended in", "",
-            "The runs' states polished by Newton (full-load continuation at the reference's rtol), grouped "
+            f"The runs' states polished by Newton (full-load continuation at rtol {POLISH_RTOL:g}), grouped "
             f"where their U agree to {BRANCH_RTOL:g}: each line is one equilibrium, with the number of runs "
             "of each solver that ended there and the certificates of those runs' own states.", ""]
     for ref in study.references:
