@@ -5,7 +5,8 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job, 
      .venv/bin/python benchmarks/bench_quasistatic.py increments    # path increment convergence (~3 min)
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
-"increments" and "rates" use the table's design of issue 10: the main job's final design under the
+     .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
+"increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm.
 """
 from __future__ import annotations
@@ -128,9 +129,25 @@ def _plot(path: str, rows, reference, solvers):
     print(f"figure: {path}")
 
 
+SETTINGS = (("defaults", {}), ("every level to rtol", {"level_rtol": 1e-10}),
+            ("settles of 1000 Newton iterations", {"snap_iterations": 1000}))
+
+
+def settings():
+    """One cold path analysis of the table's design with the path's cost settings switched off."""
+    scene = main_job_scene()
+    chi = table_design(scene)
+    print("the table's design, one cold path analysis per setting")
+    for label, options in SETTINGS:
+        t0 = time.perf_counter()
+        res = dn.analyze(scene, chi=chi, **options)
+        print(f"{label:>40}: {time.perf_counter() - t0:7.1f} s  {res.iterations:5d} it  {res.factorisations:6d} fact  "
+              f"L-BFGS {res.stats.get('lbfgs_iterations', 0):6d} it  {res.protocol}  {describe(res)}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("part", choices=("protocols", "increments", "rates"))
+    parser.add_argument("part", choices=("protocols", "increments", "rates", "settings"))
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
                         help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
@@ -140,6 +157,8 @@ def main():
         protocols()
     elif args.part == "increments":
         increments()
+    elif args.part == "settings":
+        settings()
     else:
         rates(args.solvers, args.slow, args.figure)
 

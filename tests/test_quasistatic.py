@@ -133,6 +133,19 @@ def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
     assert loose.iterations < tight.iterations
 
 
+def test_a_crawling_level_is_minimised_by_lbfgs_to_the_same_state():
+    """max_increment_iterations = snap_iterations = 1: every level and the fall after the buckling
+    snap leave Newton after one iteration to L-BFGS and Newton again, and end in the same state."""
+    problem = weak_column(0.2)
+    default = newton.solve(problem)
+    rescued = newton.solve(problem, max_increment_iterations=1, snap_iterations=1, fallback=None)
+    assert rescued.converged and rescued.protocol == "path" and rescued.stable is True
+    assert rescued.stats["lbfgs_iterations"] > 0 and "lbfgs_iterations" not in default.stats
+    assert [e.kind for e in rescued.events] == ["unstable-branch"]
+    assert rescued.energy == pytest.approx(default.energy, rel=1e-9)
+    assert rescued.reaction == pytest.approx(default.reaction, rel=1e-9)
+
+
 def test_every_level_certificate_agrees_with_the_independent_one():
     """The path certifies each level with Newton's own backend (the factor is then held for the
     next level); solvers.stability.certify, on its own backends, gives the same verdicts."""

@@ -26,7 +26,7 @@ class NewtonOptions:
     path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
     locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
     level_iterations: int = 2000  # Newton iterations per load level of the path (sub-increments included)
-    snap_iterations: int = 200  # Newton iterations allowed to settle after a snap (then: the fallback)
+    snap_iterations: int = 200  # Newton iterations to settle after a snap (then L-BFGS, then as many again)
     certify: bool = True  # stability certificate of the final state (the path certifies every level)
     estimate_eigenvalue: bool = True  # the certificate's smallest eigenvalue and mode (inertia alone: False)
     certificate_tolerance: float = DEFAULT_RELATIVE_TOLERANCE  # eigenvalues below −this × max K_ii: unstable

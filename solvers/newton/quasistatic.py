@@ -11,6 +11,12 @@ eigenvalue (the direction that lowers Π; + on a tie, so a symmetric scene choos
 deterministically) and is minimised at fixed load into the stable state it falls into,
 recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a neighbouring
 design at the same levels, as the optimiser keeps them) starts each level close to its answer.
+Levels before the last converge to ``level_rtol``, the last to ``rtol``. Where Newton crawls
+(grey and void material on the force plateau: the projected model calls it flat and the line
+search cuts every step to a few percent) and a level (``max_increment_iterations``) or a fall
+(``snap_iterations``) runs out of iterations, L-BFGS (scipy) minimises Π down to
+``level_rtol`` and Newton converges from there, before the increment is cut
+(benchmarks/README.md, "settings").
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ from .model import Point
 from .stepping import Session, predict, warm_point
 
 MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
+FALL_ITERATIONS = 20_000  # L-BFGS iterations of one fall
 JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor's: the branch was left
 MOVED_PARTICLES = 10  # particles listed per snap event
 
@@ -91,8 +98,17 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
     if start is None:
         start = predict(ctx, history, lam)
     ctx.iteration_limit = budget_end
-    point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
-                       iterations or session.opts.max_increment_iterations)
+    try:
+        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
+                           iterations or session.opts.max_increment_iterations)
+    except Failure as failure:
+        if failure.reason != "max-increment-iterations" or iterations is not None:
+            raise
+        # Newton crawls (projected steps cut by the line search): minimise first, then converge
+        ctx.monitor.note(f"Newton crawled at load factor {lam:.4f}: L-BFGS, then Newton")
+        ctx.lin.invalidate()
+        point, _ = iterate(ctx, _minimise(session, start), lam, ctx.counts.increment_attempts,
+                           session.opts.max_increment_iterations)
     return start, point
 
 
@@ -155,20 +171,63 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
 
 
 def _settle(session: Session, history, lam: float, failure: Failure):
-    """Newton with the snap budget at ``lam`` from the predictor: the stable state the structure
-    falls into where its branch has ended. (predictor point, settled point), or the failure."""
-    ctx, opts = session.ctx, session.opts
-    start = predict(ctx, history, lam)
-    ctx.lin.invalidate()
-    ctx.iteration_limit = ctx.counts.iterations + opts.snap_iterations
+    """The stable state the structure falls into at ``lam`` from the predictor, where its branch
+    has ended: (predictor point, settled point), or the failure."""
+    start = predict(session.ctx, history, lam)
+    session.ctx.lin.invalidate()
     try:
-        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+        return start, _fall(session, lam, start)
     except Failure as settling:
         if settling.reason == "callback":
             raise
-        raise Failure(failure.reason, f"no equilibrium at load factor {lam:.4f} within snap_iterations "
+        raise Failure(failure.reason, f"no equilibrium at load factor {lam:.4f} after the fall "
                                       f"({settling.reason})") from None
-    return start, point
+
+
+def _fall(session: Session, lam: float, start: Point) -> Point:
+    """Settle at fixed load ``lam`` from ``start``, off its branch: Newton with
+    ``snap_iterations``; a fall too long for that (grey and void material on the plateau carried
+    far: projected Newton crawls at a few percent of its step) is minimised by L-BFGS (scipy) to
+    ``level_rtol`` and Newton converges from there within ``snap_iterations`` more."""
+    ctx, opts = session.ctx, session.opts
+    ctx.iteration_limit = ctx.counts.iterations + 2 * opts.snap_iterations  # settling has a budget of its own
+    try:
+        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+        return point
+    except Failure as failure:
+        if failure.reason == "callback":
+            raise
+        ctx.monitor.note(f"Newton did not settle at load factor {lam:.4f} ({failure.reason}): L-BFGS")
+    fallen = _minimise(session, start)
+    ctx.lin.invalidate()
+    point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+    return point
+
+
+def _minimise(session: Session, start: Point) -> Point:
+    """L-BFGS on Π over the free DOFs from ``start`` (constrained DOFs held), down to
+    max|r_f| ≤ level_rtol × the force scale or FALL_ITERATIONS iterations."""
+    from scipy.optimize import minimize
+
+    ctx = session.ctx
+    model, free = ctx.model, ctx.model.free
+    tolerance = max(session.opts.level_rtol, session.opts.rtol) * max(model.force_scale(start), ctx.atol)
+
+    def energy_and_gradient(x):
+        u = start.u.copy()
+        u[free] = x
+        point = model.point(u)
+        if not point.finite:
+            return np.inf, np.zeros_like(x)
+        return point.energy, model.residual(point)[free].copy()
+
+    found = minimize(energy_and_gradient, start.u[free], jac=True, method="L-BFGS-B",
+                     options={"maxiter": FALL_ITERATIONS, "gtol": tolerance, "ftol": 0.0, "maxcor": 10})
+    session.extras["lbfgs_iterations"] = session.extras.get("lbfgs_iterations", 0) + int(found.nit)
+    u = start.u.copy()
+    u[free] = found.x
+    point = model.point(u)
+    return point if point.finite and point.energy <= start.energy else start
 
 
 def _locate_and_snap(session: Session, lo: float, history, hi: float, unstable: Point, events, budget_end):
@@ -232,8 +291,7 @@ def _snap(session: Session, lam: float, unstable: Point):
         start = _along_mode(ctx, point, certificate.mode)
         ctx.lin.invalidate()
         ctx.lin.tau = max(ctx.lin.tau, 1e-2)  # leave the branch with a positive-definite tangent
-        ctx.iteration_limit = ctx.counts.iterations + opts.snap_iterations  # settling has a budget of its own
-        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+        point = _fall(session, lam, start)
     certificate = session.certify(point.u, estimate_eigenvalue=True)
     if certificate.stable is False:
         raise Failure("unstable", f"still unstable after {MAX_SNAPS_PER_EVENT} snaps at load factor {lam:.4f}")
