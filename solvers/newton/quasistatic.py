@@ -208,6 +208,7 @@ def _minimise(session: Session, start: Point) -> Point:
     """L-BFGS on Π over the free DOFs from ``start`` (constrained DOFs held), down to
     max|r_f| ≤ level_rtol × the force scale or FALL_ITERATIONS iterations."""
     from scipy.optimize import minimize
+    from threadpoolctl import threadpool_limits
 
     ctx = session.ctx
     model, free = ctx.model, ctx.model.free
@@ -221,8 +222,9 @@ def _minimise(session: Session, start: Point) -> Point:
             return np.inf, np.zeros_like(x)
         return point.energy, model.residual(point)[free].copy()
 
-    found = minimize(energy_and_gradient, start.u[free], jac=True, method="L-BFGS-B",
-                     options={"maxiter": FALL_ITERATIONS, "gtol": tolerance, "ftol": 0.0, "maxcor": 10})
+    with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS on its tiny vectors: 30× slower
+        found = minimize(energy_and_gradient, start.u[free], jac=True, method="L-BFGS-B",
+                         options={"maxiter": FALL_ITERATIONS, "gtol": tolerance, "ftol": 0.0, "maxcor": 10})
     session.extras["lbfgs_iterations"] = session.extras.get("lbfgs_iterations", 0) + int(found.nit)
     u = start.u.copy()
     u[free] = found.x
