@@ -25,7 +25,7 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def provenance() -> str:
-    """The commit the study ran at, and whether the tree had changes (they enter the numbers)."""
+    """The commit the study ran at, and whether its code (not its output) had changes."""
     def git(*args):
         try:
             return subprocess.run(["git", *args], capture_output=True, text=True, timeout=10,
@@ -34,7 +34,7 @@ def provenance() -> str:
             return ""
 
     commit = git("rev-parse", "--short", "HEAD") or "unknown"
-    changed = git("status", "--porcelain", "--untracked-files=no")
+    changed = git("status", "--porcelain", "--untracked-files=no", "--", "../deto_newton", "../solvers", "../cases")
     versions = ", ".join(f"{k} {v}" for k, v in package_versions().items() if v)
     return f"commit {commit}" + (" with uncommitted changes" if changed else "") + f"; {versions}"
 
