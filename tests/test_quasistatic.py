@@ -117,11 +117,12 @@ def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
 
 
 def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
-    """level_rtol (1e-6) at the levels before the last, rtol at the last: the same snaps, the same
-    answer to rtol, converged to rtol, and fewer iterations than every level at rtol."""
+    """level_rtol = 1e-6 at the levels before the last, rtol at the last: on the weak column the
+    same snaps, the same answer to rtol, converged to rtol, and fewer iterations than the
+    default (every level at rtol)."""
     problem = weak_column(0.2)
-    loose = newton.solve(problem)
-    tight = newton.solve(problem, level_rtol=newton.NewtonOptions().rtol)
+    loose = newton.solve(problem, level_rtol=1e-6)
+    tight = newton.solve(problem)
     assert loose.converged and tight.converged and loose.stable is True
     assert [e.kind for e in loose.events] == [e.kind for e in tight.events] == ["unstable-branch"]
     assert abs(loose.events[0].load_factor - tight.events[0].load_factor) <= 1e-3
@@ -134,16 +135,27 @@ def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
 
 
 def test_a_crawling_level_is_minimised_by_lbfgs_to_the_same_state():
-    """max_increment_iterations = snap_iterations = 1: every level and the fall after the buckling
-    snap leave Newton after one iteration to L-BFGS and Newton again, and end in the same state."""
+    """max_increment_iterations = snap_iterations = 10: the levels and the fall after the buckling
+    snap that need more leave Newton to L-BFGS and Newton again, and end in the same state."""
     problem = weak_column(0.2)
     default = newton.solve(problem)
-    rescued = newton.solve(problem, max_increment_iterations=1, snap_iterations=1, fallback=None)
+    rescued = newton.solve(problem, max_increment_iterations=10, snap_iterations=10, fallback=None)
     assert rescued.converged and rescued.protocol == "path" and rescued.stable is True
     assert rescued.stats["lbfgs_iterations"] > 0 and "lbfgs_iterations" not in default.stats
     assert [e.kind for e in rescued.events] == ["unstable-branch"]
     assert rescued.energy == pytest.approx(default.energy, rel=1e-9)
     assert rescued.reaction == pytest.approx(default.reaction, rel=1e-9)
+
+
+def test_the_default_path_is_converged_in_its_increment_on_the_uniform_main_job_scene():
+    """three_support_top, weak, χ = 0.3 (issue 10's measurement): increments 0.025 and 0.00625 end
+    in the same stable state. (With level_rtol = 1e-6 the 0.003125 path ends in another one.)"""
+    scene = dn.load_case("three_support_top", material="weak")
+    coarse = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False)
+    fine = dn.analyze(scene, chi=0.3, path_increment=0.00625, estimate_eigenvalue=False)
+    assert coarse.converged and fine.converged and coarse.stable is True and fine.stable is True
+    assert fine.energy == pytest.approx(coarse.energy, rel=1e-9)
+    assert fine.reaction == pytest.approx(coarse.reaction, rel=1e-9)
 
 
 def test_every_level_certificate_agrees_with_the_independent_one():

@@ -11,11 +11,11 @@ eigenvalue (the direction that lowers Π; + on a tie, so a symmetric scene choos
 deterministically) and is minimised at fixed load into the stable state it falls into,
 recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a neighbouring
 design at the same levels, as the optimiser keeps them) starts each level close to its answer.
-Levels before the last converge to ``level_rtol``, the last to ``rtol``. Where Newton crawls
+Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). Where Newton crawls
 (grey and void material on the force plateau: the projected model calls it flat and the line
 search cuts every step to a few percent) and a level (``max_increment_iterations``) or a fall
 (``snap_iterations``) runs out of iterations, L-BFGS (scipy) minimises Π down to
-``level_rtol`` and Newton converges from there, before the increment is cut
+FALL_RTOL and Newton converges from there, before the increment is cut
 (benchmarks/README.md, "settings").
 """
 from __future__ import annotations
@@ -33,6 +33,7 @@ from .stepping import Session, predict, warm_point
 
 MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
 FALL_ITERATIONS = 20_000  # L-BFGS iterations of one fall
+FALL_RTOL = 1e-6  # L-BFGS stops at max|r_f| ≤ this × the force scale; Newton converges from there
 JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor's: the branch was left
 MOVED_PARTICLES = 10  # particles listed per snap event
 
@@ -188,7 +189,7 @@ def _fall(session: Session, lam: float, start: Point) -> Point:
     """Settle at fixed load ``lam`` from ``start``, off its branch: Newton with
     ``snap_iterations``; a fall too long for that (grey and void material on the plateau carried
     far: projected Newton crawls at a few percent of its step) is minimised by L-BFGS (scipy) to
-    ``level_rtol`` and Newton converges from there within ``snap_iterations`` more."""
+    FALL_RTOL and Newton converges from there within ``snap_iterations`` more."""
     ctx, opts = session.ctx, session.opts
     ctx.iteration_limit = ctx.counts.iterations + 2 * opts.snap_iterations  # settling has a budget of its own
     try:
@@ -206,13 +207,13 @@ def _fall(session: Session, lam: float, start: Point) -> Point:
 
 def _minimise(session: Session, start: Point) -> Point:
     """L-BFGS on Π over the free DOFs from ``start`` (constrained DOFs held), down to
-    max|r_f| ≤ level_rtol × the force scale or FALL_ITERATIONS iterations."""
+    max|r_f| ≤ FALL_RTOL × the force scale or FALL_ITERATIONS iterations."""
     from scipy.optimize import minimize
     from threadpoolctl import threadpool_limits
 
     ctx = session.ctx
     model, free = ctx.model, ctx.model.free
-    tolerance = max(session.opts.level_rtol, session.opts.rtol) * max(model.force_scale(start), ctx.atol)
+    tolerance = FALL_RTOL * max(model.force_scale(start), ctx.atol)
 
     def energy_and_gradient(x):
         u = start.u.copy()
