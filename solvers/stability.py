@@ -48,9 +48,7 @@ locates by bisection anyway. The tolerance scales with the design: a uniform gre
 
 The factorisations use the workspace's backends under names of their own (:data:`LLT_BACKEND`,
 :data:`LDLT_BACKEND`), so their symbolic analyses are reused from call to call and Newton's
-own factor is never touched. The path's per-level certificates do the same test with Newton's
-backend instead (``Session.certify_converged``: the shifted LLᵀ of :func:`certificate_tolerance`,
-then :func:`count_negative_pivots`), and its factor serves the next level's predictor.
+own factor is never touched.
 """
 from __future__ import annotations
 

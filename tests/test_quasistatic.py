@@ -134,12 +134,12 @@ def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
     assert loose.iterations < tight.iterations
 
 
-def test_a_crawling_level_is_minimised_by_lbfgs_to_the_same_state():
-    """max_increment_iterations = snap_iterations = 10: the levels and the fall after the buckling
-    snap that need more leave Newton to L-BFGS and Newton again, and end in the same state."""
+def test_a_fall_newton_cannot_settle_is_minimised_by_lbfgs_to_the_same_state():
+    """snap_iterations = 8: the fall after the buckling snap leaves Newton to L-BFGS and Newton
+    again, and ends in the same state."""
     problem = weak_column(0.2)
     default = newton.solve(problem)
-    rescued = newton.solve(problem, max_increment_iterations=10, snap_iterations=10, fallback=None)
+    rescued = newton.solve(problem, snap_iterations=8, fallback=None)
     assert rescued.converged and rescued.protocol == "path" and rescued.stable is True
     assert rescued.stats["lbfgs_iterations"] > 0 and "lbfgs_iterations" not in default.stats
     assert [e.kind for e in rescued.events] == ["unstable-branch"]
@@ -159,8 +159,7 @@ def test_the_default_path_is_converged_in_its_increment_on_the_uniform_main_job_
 
 
 def test_every_level_certificate_agrees_with_the_independent_one():
-    """The path certifies each level with Newton's own backend (the factor is then held for the
-    next level); solvers.stability.certify, on its own backends, gives the same verdicts."""
+    """The path certifies every level it keeps: an independent certify of each kept state agrees."""
     from solvers.stability import certify
 
     problem = weak_column(0.2)
@@ -171,7 +170,7 @@ def test_every_level_certificate_agrees_with_the_independent_one():
     # the unstable straight state at full load is called unstable by both routes
     straight = newton.solve(problem, protocol="continuation")
     assert straight.stable is False and certify(problem, straight.displacements).stable is False
-    assert result.factorisations >= len(states)  # the level certificates are Newton's factorisations
+    assert result.stats["certificate_factorisations"] >= len(states)  # one certificate per level at least
 
 
 def test_damped_dynamics_results_carry_a_certificate_too():

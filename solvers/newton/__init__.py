@@ -33,9 +33,8 @@ failed_factorisations, analyses (symbolic), final_tangent ("true", "partial", "p
 of the last failed factorisation), linear_solver, warm_start ("none", "used", "failed,
 restarted cold"), seconds_{assembly, evaluation, factorisation, solve}, criterion,
 residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback,
-certificate_factorisations and certificate_solves (the work of certificates on their own
-backends: the final one and the snaps' eigenpairs, not in the result's factorisations /
-solves; the path's per-level certificates are Newton's factorisations), path_states ((levels, 2N), protocol "path": the
+certificate_factorisations and certificate_solves (the stability certificates' work, not in
+the result's factorisations / solves), path_states ((levels, 2N), protocol "path": the
 states at the path's load levels, a neighbouring design's warm_path).
 """
 from __future__ import annotations

@@ -11,12 +11,13 @@ eigenvalue (the direction that lowers Π; + on a tie, so a symmetric scene choos
 deterministically) and is minimised at fixed load into the stable state it falls into,
 recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a neighbouring
 design at the same levels, as the optimiser keeps them) starts each level close to its answer.
-Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). Where Newton crawls
+Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). A fall
+(after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
 (grey and void material on the force plateau: the projected model calls it flat and the line
-search cuts every step to a few percent) and a level (``max_increment_iterations``) or a fall
-(``snap_iterations``) runs out of iterations, L-BFGS (scipy) minimises Π down to
-FALL_RTOL and Newton converges from there, before the increment is cut
-(benchmarks/README.md, "settings").
+search cuts every step to a few percent) is minimised by L-BFGS (scipy) down to FALL_RTOL and
+Newton converges from there (benchmarks/README.md, "settings"). A level that does not
+converge is approached in smaller increments, never minimised: a descent from far off the
+branch could fall through a loss of stability without the certificate seeing it.
 """
 from __future__ import annotations
 
@@ -99,17 +100,8 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
     if start is None:
         start = predict(ctx, history, lam)
     ctx.iteration_limit = budget_end
-    try:
-        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
-                           iterations or session.opts.max_increment_iterations)
-    except Failure as failure:
-        if failure.reason != "max-increment-iterations" or iterations is not None:
-            raise
-        # Newton crawls (projected steps cut by the line search): minimise first, then converge
-        ctx.monitor.note(f"Newton crawled at load factor {lam:.4f}: L-BFGS, then Newton")
-        ctx.lin.invalidate()
-        point, _ = iterate(ctx, _minimise(session, start), lam, ctx.counts.increment_attempts,
-                           session.opts.max_increment_iterations)
+    point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
+                       iterations or session.opts.max_increment_iterations)
     return start, point
 
 

@@ -16,8 +16,7 @@ from ..assembly import Workspace, tangent_product
 from ..linalg import get_linear_solver
 from ..problem import EquilibriumProblem
 from ..result import make_result
-from ..stability import (LDLT_BACKEND, LLT_BACKEND, NOT_CHECKED, StabilityCertificate, certify,
-                         count_negative_pivots)
+from ..stability import LDLT_BACKEND, LLT_BACKEND, NOT_CHECKED, StabilityCertificate, certify
 from .events import Failure, Monitor
 from .iteration import Context, check_convergence, iterate
 from .linesearch import cap_factor, largest_nodal
@@ -78,21 +77,9 @@ class Session:
                        relative_tolerance=self.opts.certificate_tolerance)
 
     def certify_converged(self, point: Point) -> StabilityCertificate:
-        """The inertia certificate of a converged point. On a lower-triangle backend (CHOLMOD) its
-        shifted LLᵀ is Newton's own factor, held for the next increment's predictor and first
-        step; an LDLᵀ counts the negative pivots when it fails."""
-        lin = self.ctx.lin
-        if lin.backend.triangle != "lower" or not point.finite:
-            return self.certify(point.u, estimate_eigenvalue=False)
-        t0 = time.perf_counter()
-        self.ctx.counts.stability_checks += 1
-        factored, matrix, tolerance = lin.factor_certificate(point, self.opts.certificate_tolerance)
-        if not factored and not np.all(np.isfinite(matrix.data)):
-            return StabilityCertificate(None, None, None, None, 0.0, "non-finite", time.perf_counter() - t0)
-        negatives, method = (0, "cholesky-shift") if factored else (
-            count_negative_pivots(self.workspace, matrix, tolerance), "ldlt")
-        return StabilityCertificate(negatives == 0, int(negatives), None, None, tolerance, method,
-                                    time.perf_counter() - t0)
+        """The inertia certificate of a converged point (no eigenpair), on the certificate's own
+        backends: Newton's factor stays for the next increment's predictor."""
+        return self.certify(point.u, estimate_eigenvalue=False)
 
     def finish(self, u, converged, reason, load_factor, *, certificate: StabilityCertificate | None = None,
                protocol: str = "continuation", events: tuple = (), **extra):

@@ -15,7 +15,6 @@ import time
 import numpy as np
 
 from ..linalg import NotPositiveDefinite, describe_dof
-from ..stability import certificate_tolerance
 from .events import Failure, Monitor, dof_text
 from .model import Model, Point
 
@@ -120,21 +119,6 @@ class Linearisation:
             return False, true_coefficients
         self._hold(point, "true", 0.0, true_coefficients)
         return True, true_coefficients
-
-    def factor_certificate(self, point: Point, relative_tolerance: float):
-        """The certificate's LLᵀ of the true tangent + tol·I at a converged ``point``, with this
-        backend: (factored?, lower-triangle true tangent, tol). A factor is held (the next
-        increment's tangent predictor uses it); a failure leaves none."""
-        model = self.model
-        matrix, coefficients, _ = model.tangent(point, 0.0)
-        tolerance = certificate_tolerance(matrix.data[model.assembler.pattern(model.triangle)[3]], relative_tolerance)
-        self.factor_at = None
-        try:
-            self._factorize(matrix, shift=tolerance)
-        except NotPositiveDefinite:
-            return False, matrix, tolerance
-        self._hold(point, "true", 0.0, coefficients)
-        return True, matrix, tolerance
 
     def raise_projection(self):
         """The last step had to be cut hard: project more at the next factorisation."""
