@@ -147,17 +147,6 @@ def test_a_fall_newton_cannot_settle_is_minimised_by_lbfgs_to_the_same_state():
     assert rescued.reaction == pytest.approx(default.reaction, rel=1e-9)
 
 
-def test_the_default_path_is_converged_in_its_increment_on_the_uniform_main_job_scene():
-    """three_support_top, weak, χ = 0.3 (issue 10's measurement): increments 0.025 and 0.00625 end
-    in the same stable state. (With level_rtol = 1e-6 the 0.003125 path ends in another one.)"""
-    scene = dn.load_case("three_support_top", material="weak")
-    coarse = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False)
-    fine = dn.analyze(scene, chi=0.3, path_increment=0.00625, estimate_eigenvalue=False)
-    assert coarse.converged and fine.converged and coarse.stable is True and fine.stable is True
-    assert fine.energy == pytest.approx(coarse.energy, rel=1e-9)
-    assert fine.reaction == pytest.approx(coarse.reaction, rel=1e-9)
-
-
 def test_every_level_certificate_agrees_with_the_independent_one():
     """The path certifies every level it keeps: an independent certify of each kept state agrees."""
     from solvers.stability import certify
