@@ -129,12 +129,12 @@ def _plot(path: str, rows, reference, solvers):
     print(f"figure: {path}")
 
 
-SETTINGS = (("defaults", {}), ("every level to rtol", {"level_rtol": 1e-10}),
+SETTINGS = (("defaults (every level to rtol)", {}), ("levels before the last to 1e-6", {"level_rtol": 1e-6}),
             ("settles of 1000 Newton iterations", {"snap_iterations": 1000}))
 
 
 def settings():
-    """One cold path analysis of the table's design with the path's cost settings switched off."""
+    """One cold path analysis of the table's design with each of the path's cost settings changed."""
     scene = main_job_scene()
     chi = table_design(scene)
     print("the table's design, one cold path analysis per setting")

@@ -175,14 +175,14 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
     if not np.all(np.isfinite(matrix.data)):
         return StabilityCertificate(None, None, None, None, 0.0, "non-finite", time.perf_counter() - t0)
     scale = float(np.max(np.abs(diagonal)))
-    tolerance = certificate_tolerance(diagonal, relative_tolerance)
+    tolerance = relative_tolerance * scale if scale > 0 else float(np.finfo(float).tiny)
 
     llt = workspace.backend(LLT_BACKEND, lambda name: Cholmod(mode="supernodal"))
     try:
         llt.factorize(matrix, shift=tolerance)
         negatives, method = 0, "cholesky-shift"
     except NotPositiveDefinite:
-        negatives, method = count_negative_pivots(workspace, matrix, tolerance), "ldlt"
+        negatives, method = _count_negative_pivots(workspace, matrix, tolerance), "ldlt"
 
     value = mode = None
     if estimate_eigenvalue:
@@ -208,15 +208,7 @@ def _lower_tangent(workspace: Workspace, problem: EquilibriumProblem, coefficien
     return matrix, data[diagonal_slots]
 
 
-def certificate_tolerance(diagonal: np.ndarray, relative_tolerance: float) -> float:
-    """tol = ``relative_tolerance`` × max |K_ii| (kN/mm): eigenvalues below −tol are instabilities."""
-    scale = float(np.max(np.abs(diagonal))) if len(diagonal) else 0.0
-    return relative_tolerance * scale if scale > 0 else float(np.finfo(float).tiny)
-
-
-def count_negative_pivots(workspace: Workspace, matrix: sp.csc_matrix, tolerance: float) -> int:
-    """Eigenvalues of the lower-triangle ``matrix`` below −``tolerance``: the negative pivots of the
-    LDLᵀ of matrix + tolerance·I (Sylvester), with the workspace's :data:`LDLT_BACKEND`."""
+def _count_negative_pivots(workspace: Workspace, matrix: sp.csc_matrix, tolerance: float) -> int:
     ldlt = workspace.backend(LDLT_BACKEND, lambda name: _LDLt())
     shift = tolerance
     for _ in range(4):  # an exactly zero pivot at this shift: nudge it

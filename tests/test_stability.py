@@ -382,12 +382,12 @@ def test_main_job_final_state_is_stable(main_job):
     assert cert.stable is True and cert.negative_eigenvalues == 0 and cert.method == "cholesky-shift"
     assert abs(cert.min_eigenvalue) < cert.tolerance
     # the inertia itself, without the shift's help: no negative pivot in an LDLᵀ of K at all
-    from solvers.stability import count_negative_pivots, _lower_tangent
+    from solvers.stability import _count_negative_pivots, _lower_tangent
     from solvers.assembly import block_coefficients
     from solvers.bonds import bond_forces
     state = bond_state(problem, opt.equilibrium.displacements.ravel())
     matrix, _ = _lower_tangent(ws, problem, block_coefficients(problem, state, bond_forces(problem, state)))
-    assert count_negative_pivots(ws, matrix, 0.0) == 0
+    assert _count_negative_pivots(ws, matrix, 0.0) == 0
 
 
 def test_main_job_states_of_small_increments_are_stable(main_job):
