@@ -79,7 +79,7 @@ class StabilityCertificate:
     ``stable``: True when no eigenvalue is below −``tolerance``, False when at least one is,
     None when not checked. ``negative_eigenvalues``: how many are below −``tolerance``
     (Sylvester's count of K + tolerance·I). ``min_eigenvalue`` (kN/mm) and ``mode`` ((2N,),
-    zero on constrained DOFs, largest nodal displacement 1, its largest entry positive):
+    zero on constrained DOFs, largest nodal displacement 1, oriented as _normalised_mode says):
     the smallest eigenpair, None when not estimated. ``method``: "cholesky-shift" (the
     shifted LLᵀ existed), "ldlt" (negative pivots counted), "no-free-dofs", "non-finite"
     (the tangent has NaN/inf entries: not checked), "not-checked".
@@ -304,11 +304,18 @@ def _shift_invert(matrix, llt, shift, steps=KRYLOV_STEPS):
 
 
 def _normalised_mode(mode: np.ndarray) -> np.ndarray:
+    """``mode`` scaled to largest nodal displacement 1 and oriented canonically: its projection
+    on the DOF-index ramp g_i = (i + 1)/n positive (its largest entry positive where that
+    projection vanishes). A mirror-symmetric scene has tied largest entries at mirror DOFs,
+    which round-off would pick between; the ramp is not mirror-symmetric, so the orientation
+    is a property of the mode."""
     nodal = np.hypot(mode[0::2], mode[1::2])
     largest = float(np.max(nodal))
     if not largest > 0:
         return mode
     mode = mode / largest
-    if mode[int(np.argmax(np.abs(mode)))] < 0:
-        mode = -mode
-    return mode
+    ramp = np.arange(1, len(mode) + 1) / len(mode)
+    projection = float(np.einsum("i,i->", ramp, mode))
+    if abs(projection) > 1e-8 * float(np.einsum("i,i->", ramp, np.abs(mode))):
+        return mode if projection > 0 else -mode
+    return -mode if mode[int(np.argmax(np.abs(mode)))] < 0 else mode

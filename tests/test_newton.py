@@ -391,8 +391,9 @@ def test_slender_column_in_void_buckles_on_the_path_and_settles_stable(three_sup
     island, _ = island_problem(three_support_top, 1.0, 0.0)
     result = newton.solve(island, fallback=None)
     assert result.converged and result.reason == "converged" and result.stable is True
-    assert [event.kind for event in result.events] == ["unstable-branch"]
-    assert 0.1 < result.events[0].load_factor < 0.4 and result.events[0].energy_released > 0
+    first, *later = result.events  # the buckling, then (at 0.2375) a fold of the buckled column
+    assert first.kind == "unstable-branch" and 0.1 < first.load_factor < 0.4 and first.energy_released > 0
+    assert all(e.kind == "fold" and e.load_factor > first.load_factor for e in later)
     continuation = newton.solve(island, protocol="continuation", max_iterations=150, fallback=None)
     assert not continuation.converged and continuation.reason == "max-iterations"
     assert np.all(np.isfinite(continuation.displacements)) and continuation.stats["load_factor"] < 1

@@ -77,8 +77,10 @@ def test_slender_column_buckles_at_a_bifurcation_and_the_buckled_state_is_stable
     problem = weak_column(0.2)
     path = newton.solve(problem)
     assert path.converged and path.stable is True
-    assert [e.kind for e in path.events] == ["unstable-branch"]
-    assert path.events[0].min_eigenvalue < 0 and path.events[0].energy_released > 0
+    # it buckles at λ ≈ 0.671; the bowed column loses stability once more at λ ≈ 0.734
+    assert [e.kind for e in path.events] == ["unstable-branch", "unstable-branch"]
+    assert all(e.min_eigenvalue < 0 and e.energy_released > 0 for e in path.events)
+    assert 0.66 < path.events[0].load_factor < 0.68 and 0.72 < path.events[1].load_factor < 0.75
     assert np.max(np.abs(path.displacements[:, 0])) > 0.3  # bowed sideways, mm
     # loading in one increment stays straight: an equilibrium, but a saddle of higher energy
     straight = newton.solve(problem, protocol="continuation")
@@ -104,6 +106,20 @@ def test_weak_c_under_the_settlement_is_converged_in_the_increment():
     assert fine.reaction == pytest.approx(coarse.reaction, rel=1e-9)
 
 
+def test_a_branch_left_between_levels_is_found_and_every_increment_ends_in_one_state():
+    """Uniform χ = 0.3 on a 45 × 15 three_support_top, weak: the branch loses stability at
+    λ ≈ 0.590. At increment 0.025 Newton used to converge past it into the snapped state without
+    a word (no event); a correction larger than the predictor's step now sends the increment back
+    to be approached in halves, so every increment locates the snap and ends in the same state."""
+    scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
+    results = [dn.analyze(scene, chi=0.3, path_increment=h, estimate_eigenvalue=False) for h in (0.05, 0.025, 0.0125)]
+    for res in results:
+        assert res.converged and res.stable is True
+        assert res.events and res.events[0].kind == "unstable-branch"
+        assert abs(res.events[0].load_factor - 0.5898) < 2e-3
+        np.testing.assert_allclose(res.displacements, results[0].displacements, rtol=0, atol=1e-7)
+
+
 def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
     scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
     first = dn.analyze(scene, chi=0.3)
@@ -124,8 +140,8 @@ def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
     loose = newton.solve(problem, level_rtol=1e-6)
     tight = newton.solve(problem)
     assert loose.converged and tight.converged and loose.stable is True
-    assert [e.kind for e in loose.events] == [e.kind for e in tight.events] == ["unstable-branch"]
-    assert abs(loose.events[0].load_factor - tight.events[0].load_factor) <= 1e-3
+    assert [e.kind for e in loose.events] == [e.kind for e in tight.events] == ["unstable-branch"] * 2
+    assert all(abs(a.load_factor - b.load_factor) <= 1e-3 for a, b in zip(loose.events, tight.events))
     assert loose.energy == pytest.approx(tight.energy, rel=1e-9)
     assert loose.reaction == pytest.approx(tight.reaction, rel=1e-9)
     # the column may bow to either side (a symmetric bifurcation), as far either way
@@ -142,7 +158,7 @@ def test_a_fall_newton_cannot_settle_is_minimised_by_lbfgs_to_the_same_state():
     rescued = newton.solve(problem, snap_iterations=8, fallback=None)
     assert rescued.converged and rescued.protocol == "path" and rescued.stable is True
     assert rescued.stats["lbfgs_iterations"] > 0 and "lbfgs_iterations" not in default.stats
-    assert [e.kind for e in rescued.events] == ["unstable-branch"]
+    assert [e.kind for e in rescued.events] == [e.kind for e in default.events]
     assert rescued.energy == pytest.approx(default.energy, rel=1e-9)
     assert rescued.reaction == pytest.approx(default.reaction, rel=1e-9)
 

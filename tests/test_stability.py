@@ -443,3 +443,17 @@ def test_tolerance_separates_scales():
     assert certify(problem, u, relative_tolerance=1e-3).stable is True
     with pytest.raises(ValueError):
         certify(problem, u, relative_tolerance=0.0)
+
+
+def test_a_mode_is_oriented_by_itself_not_by_round_off():
+    """A mirror-symmetric mode has tied largest entries at mirror DOFs; which one round-off makes
+    larger must not flip the orientation the snap direction follows."""
+    from solvers.stability import _normalised_mode
+
+    mode = np.array([0.0, 0.3, 1.0, 0.0, -1.0, 0.0, 0.0, -0.3])
+    tipped = [mode.copy(), mode.copy()]
+    tipped[0][2] += 1e-15
+    tipped[1][4] -= 1e-15
+    a, b = (_normalised_mode(m) for m in tipped)
+    np.testing.assert_allclose(a, b, atol=1e-14)
+    np.testing.assert_allclose(_normalised_mode(-mode), a, atol=1e-14)  # either sign in, one out

@@ -36,6 +36,8 @@ MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
 FALL_ITERATIONS = 20_000  # L-BFGS iterations of one fall
 FALL_RTOL = 1e-6  # L-BFGS stops at max|r_f| ≤ this × the force scale; Newton converges from there
 JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor's: the branch was left
+JUMP_RATIO = 1.0  # Newton's correction larger than the predictor's step (stiffness-weighted): the branch was left
+TIE_RTOL = 1e-6  # the two sides of a mode lower Π alike to this (relative): a symmetric bifurcation
 MOVED_PARTICLES = 10  # particles listed per snap event
 
 
@@ -55,6 +57,7 @@ def follow_path(session: Session, warm_path=None):
     model = ctx.model
     levels = path_levels(opts.path_increment)
     warm = _check_warm_path(warm_path, levels, problem.n_dofs)
+    weights = _bond_weights(problem)
     events, states = [], []
     lam, point = 0.0, model.point(problem.imposed_displacements(0.0))
     history = [(0.0, point.u)]
@@ -65,7 +68,7 @@ def follow_path(session: Session, warm_path=None):
         ctx.rtol = None if k == len(levels) - 1 else max(opts.level_rtol, opts.rtol)  # the answer: rtol
         try:
             lam, point, certificate, history = _advance(session, lam, point, history, float(target),
-                                                        None if warm is None else warm[k], events)
+                                                        None if warm is None else warm[k], events, weights)
         except Failure as failure:
             reason = "min-increment" if failure.reason not in ("max-iterations", "callback") else failure.reason
             return session.finish(point.u, False, reason, lam, certificate=certificate, protocol="path",
@@ -105,11 +108,14 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
     return start, point
 
 
-def _advance(session: Session, lam: float, point: Point, history, target: float, warm_u, events):
+def _advance(session: Session, lam: float, point: Point, history, target: float, warm_u, events, weights):
     """From the stable state ``point`` at ``lam`` to the load level ``target``:
     (target, stable point there, its certificate, predictor history).
 
-    The level has ``level_iterations`` Newton iterations, renewed after a snap."""
+    The level has ``level_iterations`` Newton iterations, renewed after a snap. An increment
+    after which Newton has left the branch (:func:`_jumped`) is retried at half the size down to
+    ``locate_tolerance``; there the structure leaves it as from an unstable state
+    (:func:`_leave`)."""
     ctx, opts = session.ctx, session.opts
     budget_end = ctx.counts.iterations + opts.level_iterations
     step = target - lam
@@ -144,13 +150,15 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             ctx.monitor.note(f"no equilibrium near the branch past load factor {lam:.4f}: settled at {trial_lam:.4f}")
             budget_end = ctx.counts.iterations + opts.level_iterations
             fell = True
-        if start is None and not fell and _jumped(session, point, predicted, trial):
+        if start is None and not fell and _jumped(session, weights, point, predicted, trial):
             if step > opts.locate_tolerance:  # approach the end of the branch in smaller increments
                 step *= 0.5
                 continue
-            events.append(_event(lo=lam, hi=trial_lam, before=predicted, after=trial, min_eigenvalue=None,
+            trial, min_eigenvalue = _leave(session, trial_lam, predicted, trial)
+            events.append(_event(lo=lam, hi=trial_lam, before=predicted, after=trial, min_eigenvalue=min_eigenvalue,
                                  kind="fold"))
             ctx.monitor.note(f"the branch ends near load factor {trial_lam:.4f}: jumped to another state")
+            budget_end = ctx.counts.iterations + opts.level_iterations
         certificate = session.certify_converged(trial)
         if certificate.stable is False:
             trial_lam, trial, certificate = _locate_and_snap(session, lam, history, trial_lam, trial,
@@ -260,10 +268,30 @@ def _event(lo: float, hi: float, before: Point, after: Point, min_eigenvalue, ki
                      largest_move_mm=float(lengths[order[0]]) if len(order) else 0.0, kind=kind)
 
 
-def _jumped(session: Session, previous: Point, predicted: Point, converged: Point) -> bool:
-    """Did Newton leave the branch? Under displacement control the end of a branch (a fold) is a
-    drop of the reaction: the converged one far below the predictor's, which follows the branch.
-    (A stiffening material's reaction rises above a tangent prediction: no drop.)"""
+def _bond_weights(problem) -> np.ndarray:
+    """(M,) κ / max κ: how much a bond's change of elongation counts in :func:`_jumped` (void
+    bonds, κ ≈ 1e-12, and a solid island's rigid motion in the void, which strains none of its
+    bonds, count for nothing)."""
+    largest = float(np.max(problem.kappa)) if len(problem.kappa) else 0.0
+    return problem.kappa / largest if largest > 0 else np.ones(len(problem.kappa))
+
+
+def _jumped(session: Session, weights: np.ndarray, previous: Point, predicted: Point, converged: Point) -> bool:
+    """Did Newton leave the branch between ``previous`` and ``converged``?
+
+    Either test says so: (1) Newton's correction to the predictor is larger than the
+    predictor's own step, each measured as the largest change of a bond's elongation weighted
+    by its κ (on a smooth branch the ratio shrinks with the increment; where the branch was
+    left it grows);
+    (2) under displacement control, the end of a branch (a fold) drops the reaction: the
+    converged one far below the predictor's, which follows the branch (a stiffening material's
+    reaction rises above a tangent prediction: no drop).
+    """
+    def weighted_move(a: Point, b: Point) -> float:
+        return float(np.max(weights * np.abs(a.state.delta - b.state.delta), initial=0.0))
+
+    if weighted_move(converged, predicted) > JUMP_RATIO * weighted_move(predicted, previous):
+        return True
     problem, model = session.problem, session.ctx.model
     if not len(problem.prescribed_dofs) or not np.any(problem.prescribed_mm != 0):
         return False
@@ -271,6 +299,22 @@ def _jumped(session: Session, previous: Point, predicted: Point, converged: Poin
                  for p in (previous, predicted, converged)]
     scale = max(abs(r) for r in reactions)
     return scale > 0 and reactions[1] - reactions[2] > JUMP_RTOL * scale
+
+
+def _leave(session: Session, lam: float, predicted: Point, landed: Point):
+    """Where the branch was left within ``locate_tolerance``: the state the structure falls into
+    at ``lam``, and the smallest eigenvalue at the predictor (None if not estimated).
+
+    Where the tangent at the predictor (next to the branch's end) has a negative eigenvalue, the
+    fall starts along that mode, the side that lowers Π (a tie, as at a symmetric bifurcation,
+    goes the mode's canonical way): the outcome then does not hang on which way round-off tipped
+    Newton. Otherwise the state Newton landed in is kept.
+    """
+    certificate = session.certify(predicted.u, estimate_eigenvalue=True)
+    if certificate.stable is not False:
+        return landed, certificate.min_eigenvalue
+    session.ctx.lin.invalidate()
+    return _fall(session, lam, _along_mode(session.ctx, predicted, certificate.mode)), certificate.min_eigenvalue
 
 
 def _snap(session: Session, lam: float, unstable: Point):
@@ -294,12 +338,16 @@ def _snap(session: Session, lam: float, unstable: Point):
 
 
 def _along_mode(ctx, point: Point, mode) -> Point:
-    """The lowest-Π point on ±β·mode from ``point`` (β doubling from 1e-3 × the step cap)."""
+    """The lowest-Π point on ±β·mode from ``point`` (β doubling from 1e-3 × the step cap).
+
+    The − side is taken only when it lowers Π by more than TIE_RTOL (relative) beyond the +
+    side: at a symmetric bifurcation both sides lower it alike and the mode's canonical
+    orientation (stability._normalised_mode) decides, not round-off."""
     model = ctx.model
     if mode is None:
         raise Failure("unstable", "no unstable mode to leave the branch along")
     direction = np.asarray(mode, dtype=float) / max(largest_nodal(mode), 1e-300)
-    best = None
+    sides = []
     for sign in (1.0, -1.0):
         beta, candidate = 1e-3 * ctx.max_step, None
         while beta <= ctx.max_step:
@@ -307,6 +355,12 @@ def _along_mode(ctx, point: Point, mode) -> Point:
             if not trial.finite or (candidate is not None and trial.energy >= candidate.energy):
                 break
             candidate, beta = trial, 2.0 * beta
-        if candidate is not None and (best is None or candidate.energy < best.energy - 1e-15 * abs(best.energy)):
-            best = candidate
-    return best if best is not None else model.point(point.u + 1e-3 * ctx.max_step * direction)
+        sides.append(candidate)
+    plus, minus = sides
+    if plus is None and minus is None:
+        return model.point(point.u + 1e-3 * ctx.max_step * direction)
+    if plus is None or minus is None:
+        return plus if minus is None else minus
+    drop_plus, drop_minus = point.energy - plus.energy, point.energy - minus.energy
+    margin = TIE_RTOL * max(abs(drop_plus), abs(drop_minus)) + 1e-13 * abs(point.energy)
+    return minus if drop_minus > drop_plus + margin else plus
