@@ -398,6 +398,35 @@ def test_slender_column_in_void_buckles_on_the_path_and_settles_stable(three_sup
     assert not continuation.converged and continuation.reason == "max-iterations"
     assert np.all(np.isfinite(continuation.displacements)) and continuation.stats["load_factor"] < 1
 
+@pytest.mark.parametrize("increment", [0.0125, 0.00625])
+def test_slender_column_in_void_ends_in_one_state_at_every_increment(increment, three_support_top):
+    """The same buckled column at finer increments. At 0.0125 a post-buckling level once crawled
+    out of its Newton iterations (grey and void material on the plateau) and the path gave up
+    (min-increment); such a level is now converged by L-BFGS and Newton from its predictor."""
+    island, _ = island_problem(three_support_top, 1.0, 0.0)
+    default = newton.solve(island, fallback=None)
+    finer = newton.solve(island, fallback=None, path_increment=increment)
+    assert finer.converged and finer.stable is True
+    assert finer.energy == pytest.approx(default.energy, rel=1e-9)
+    assert finer.reaction == pytest.approx(default.reaction, rel=1e-9)
+
+
+def test_a_mechanism_is_shifted_at_a_partial_projection(three_support_top, monkeypatch):
+    """Void particles on the plateau leave even the fully projected tangent singular: it is
+    shifted. Shifting a partially projected one keeps the negative curvature of compressed grey
+    material, and the path converges in far fewer iterations than with the full projection
+    (measured 945 against 3,249 on this scene), to the same state."""
+    from solvers.newton import tangent
+
+    island, _ = island_problem(three_support_top, 1.0, 0.0)
+    partial = newton.solve(island, fallback=None, path_increment=0.0125)
+    monkeypatch.setattr(tangent, "SHIFT_TAUS", ())
+    full = newton.solve(island, fallback=None, path_increment=0.0125)
+    assert partial.converged and full.converged
+    assert partial.energy == pytest.approx(full.energy, rel=1e-9)
+    assert partial.stats["shifted_steps"] > 0 and partial.iterations < 0.6 * full.iterations
+
+
 def test_a_failing_warm_start_restarts_cold_after_warm_iterations(three_support_top):
     problem, _ = three_support_top(20, 8, "weak")
     cold = newton.solve(problem, fallback=None, protocol="continuation")

@@ -15,9 +15,14 @@ Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the l
 (after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
 (grey and void material on the force plateau: the projected model calls it flat and the line
 search cuts every step to a few percent) is minimised by L-BFGS (scipy) down to FALL_RTOL and
-Newton converges from there (benchmarks/README.md, "settings"). A level that does not
-converge is approached in smaller increments, never minimised: a descent from far off the
-branch could fall through a loss of stability without the certificate seeing it.
+Newton converges from there (benchmarks/README.md, "settings"). A level at which Newton runs
+out of ``max_increment_iterations`` the same way is converged by L-BFGS and Newton from its
+predictor (:func:`_rescue`). Every converged level is checked for having left the branch
+(:func:`_jumped`: Newton's or L-BFGS's correction larger than the predictor's step, or the
+reaction dropping): such an increment is retried in halves down to ``locate_tolerance``, so a
+descent cannot carry the path through a loss of stability unseen, and where the branch is
+left within that tolerance the structure falls along the unstable mode at the predictor
+(:func:`_leave`), which makes the outcome at a symmetric bifurcation independent of round-off.
 """
 from __future__ import annotations
 
@@ -140,16 +145,19 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             if start is not None:
                 warm_u = None  # the neighbour's state did not lead here: load from our own
                 continue
-            if step > opts.locate_tolerance:
+            rescued = _rescue(session, history, trial_lam) if failure.reason == "max-increment-iterations" else None
+            if rescued is not None:
+                predicted, trial = rescued
+            elif step > opts.locate_tolerance:
                 step *= 0.5
                 continue
-            # located to locate_tolerance: the branch ends here (a fold); let the structure fall
-            predicted, trial = _settle(session, history, trial_lam, failure)
-            events.append(_event(lo=lam, hi=trial_lam, before=predicted, after=trial, min_eigenvalue=None,
-                                 kind="fold"))
-            ctx.monitor.note(f"no equilibrium near the branch past load factor {lam:.4f}: settled at {trial_lam:.4f}")
-            budget_end = ctx.counts.iterations + opts.level_iterations
-            fell = True
+            else:  # located to locate_tolerance: the branch ends here (a fold); let the structure fall
+                predicted, trial = _settle(session, history, trial_lam, failure)
+                events.append(_event(lo=lam, hi=trial_lam, before=predicted, after=trial, min_eigenvalue=None,
+                                     kind="fold"))
+                ctx.monitor.note(f"no equilibrium near the branch past load factor {lam:.4f}: settled at {trial_lam:.4f}")
+                budget_end = ctx.counts.iterations + opts.level_iterations
+                fell = True
         if start is None and not fell and _jumped(session, weights, point, predicted, trial):
             if step > opts.locate_tolerance:  # approach the end of the branch in smaller increments
                 step *= 0.5
@@ -183,6 +191,25 @@ def _settle(session: Session, history, lam: float, failure: Failure):
             raise
         raise Failure(failure.reason, f"no equilibrium at load factor {lam:.4f} after the fall "
                                       f"({settling.reason})") from None
+
+
+def _rescue(session: Session, history, lam: float):
+    """(predictor, converged point) at ``lam`` where Newton from the predictor crawled out of
+    iterations: L-BFGS from the predictor, then Newton; None if that fails too."""
+    ctx, opts = session.ctx, session.opts
+    start = predict(ctx, history, lam)
+    fallen = _minimise(session, start)
+    ctx.lin.invalidate()
+    ctx.iteration_limit = ctx.counts.iterations + 2 * opts.snap_iterations
+    try:
+        point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+    except Failure as failure:
+        if failure.reason == "callback":
+            raise
+        ctx.lin.invalidate()
+        return None
+    ctx.monitor.note(f"load factor {lam:.4f}: converged by L-BFGS and Newton")
+    return start, point
 
 
 def _fall(session: Session, lam: float, start: Point) -> Point:

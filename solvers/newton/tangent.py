@@ -19,6 +19,7 @@ from .events import Failure, Monitor, dof_text
 from .model import Model, Point
 
 TAU_FIRST, TAU_MIN = 1e-2, 1e-3  # first partial projection after a failure; below this, true tangent
+SHIFT_TAUS = (TAU_FIRST, 0.1)  # partial projections a mechanism's shift is tried on before the full one
 
 
 class Linearisation:
@@ -86,11 +87,29 @@ class Linearisation:
         return self._factor_shifted(point, matrix, coefficients, tau)
 
     def _factor_shifted(self, point: Point, matrix, coefficients, tau: float) -> str:
-        """A mechanism (particles without stiffness, e.g. void on a plateau): add a small diagonal shift."""
+        """A mechanism (particles without stiffness, e.g. void on a plateau): add a small diagonal shift.
+
+        The shift is tried first on the partially projected tangents (τ = TAU_FIRST, then
+        SHIFT_TAUS), and the τ that factored is where the next factorisation starts: a full
+        projection drops the negative curvature of grey material on the compressive plateau,
+        and Newton with it converges only linearly (measured: a post-snap level of the main
+        job's step-8 design crawled at ~1 % per iteration for thousands of iterations).
+        """
         model = self.model
         diagonal = matrix.data[model.assembler.pattern(model.triangle)[3]]
         base = float(np.mean(np.abs(diagonal))) if len(diagonal) else 1.0
         base = base if base > 0 and np.isfinite(base) else 1.0
+        if tau >= 1.0:
+            for partial in SHIFT_TAUS:
+                trial, trial_coefficients, _ = model.tangent(point, partial)
+                for exponent in (-10, -8):
+                    try:
+                        self._factorize(trial, shift=base * 10.0**exponent)
+                    except NotPositiveDefinite:
+                        continue
+                    self.shifted_steps += 1
+                    self.tau = partial
+                    return self._hold(point, "shifted", partial, trial_coefficients)
         for exponent in (-10, -8, -6, -4, -2):
             try:
                 self._factorize(matrix, shift=base * 10.0**exponent)
