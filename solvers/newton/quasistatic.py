@@ -41,7 +41,7 @@ MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
 FALL_ITERATIONS = 20_000  # L-BFGS iterations of one fall
 FALL_RTOL = 1e-6  # L-BFGS stops at max|r_f| ≤ this × the force scale; Newton converges from there
 JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor's: the branch was left
-JUMP_RATIO = 1.0  # Newton's correction larger than the predictor's step (stiffness-weighted): the branch was left
+JUMP_RATIO = 1.0  # Newton's correction larger than the predictor's step (κ-weighted Δδ): the branch was left
 TIE_RTOL = 1e-6  # the two sides of a mode lower Π alike to this (relative): a symmetric bifurcation
 MOVED_PARTICLES = 10  # particles listed per snap event
 
@@ -196,19 +196,15 @@ def _settle(session: Session, history, lam: float, failure: Failure):
 def _rescue(session: Session, history, lam: float):
     """(predictor, converged point) at ``lam`` where Newton from the predictor crawled out of
     iterations: L-BFGS from the predictor, then Newton; None if that fails too."""
-    ctx, opts = session.ctx, session.opts
-    start = predict(ctx, history, lam)
-    fallen = _minimise(session, start)
-    ctx.lin.invalidate()
-    ctx.iteration_limit = ctx.counts.iterations + 2 * opts.snap_iterations
+    start = predict(session.ctx, history, lam)
     try:
-        point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+        point = _minimise_and_converge(session, lam, start)
     except Failure as failure:
         if failure.reason == "callback":
             raise
-        ctx.lin.invalidate()
+        session.ctx.lin.invalidate()
         return None
-    ctx.monitor.note(f"load factor {lam:.4f}: converged by L-BFGS and Newton")
+    session.ctx.monitor.note(f"load factor {lam:.4f}: converged by L-BFGS and Newton")
     return start, point
 
 
@@ -226,8 +222,15 @@ def _fall(session: Session, lam: float, start: Point) -> Point:
         if failure.reason == "callback":
             raise
         ctx.monitor.note(f"Newton did not settle at load factor {lam:.4f} ({failure.reason}): L-BFGS")
+    return _minimise_and_converge(session, lam, start)
+
+
+def _minimise_and_converge(session: Session, lam: float, start: Point) -> Point:
+    """L-BFGS from ``start``, then Newton at ``lam`` within ``snap_iterations`` (a budget of its own)."""
+    ctx, opts = session.ctx, session.opts
     fallen = _minimise(session, start)
     ctx.lin.invalidate()
+    ctx.iteration_limit = ctx.counts.iterations + opts.snap_iterations
     point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, opts.snap_iterations)
     return point
 
