@@ -6,6 +6,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job, 
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
+     .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm.
 """
@@ -145,9 +146,48 @@ def settings():
               f"L-BFGS {res.stats.get('lbfgs_iterations', 0):6d} it  {res.protocol}  {describe(res)}", flush=True)
 
 
+def shifts():
+    """One cold path analysis with a mechanism's shift on partially projected tangents (the default,
+    solvers.newton.tangent.SHIFT_TAUS) and on the full projection only, on the table's design,
+    the uniform design and the slender column in void of tests/test_newton.py."""
+    from solvers import newton
+    from solvers.newton import tangent
+
+    scene = main_job_scene()
+    island = _column_in_void()
+    analyses = [("the table's design", lambda: dn.analyze(scene, chi=table_design(scene), estimate_eigenvalue=False)),
+                ("uniform χ = 0.3", lambda: dn.analyze(scene, chi=0.3, estimate_eigenvalue=False)),
+                ("column in void, increment 0.0125",
+                 lambda: newton.solve(island, fallback=None, path_increment=0.0125, estimate_eigenvalue=False))]
+    default = tangent.SHIFT_TAUS
+    print(f"{'scene':>34} {'shift on':>18} {'time s':>7} {'it':>6} {'fact':>6} {'L-BFGS it':>9}  result")
+    for label, analyse in analyses:
+        for name, taus in (("partial (default)", default), ("full projection", ())):
+            tangent.SHIFT_TAUS = taus
+            t0 = time.perf_counter()
+            res = analyse()
+            print(f"{label:>34} {name:>18} {time.perf_counter() - t0:7.1f} {res.iterations:6d} "
+                  f"{res.factorisations:6d} {res.stats.get('lbfgs_iterations', 0):9d}  {describe(res)}", flush=True)
+    tangent.SHIFT_TAUS = default
+
+
+def _column_in_void():
+    """tests/test_newton.py's island_problem(column_half_width=1): 40 × 14 weak, χ_min but a solid
+    column two particles wide under the plate and a solid disc floating in the void."""
+    from deto_newton.sensitivity import bond_penalty
+
+    scene = dn.load_case("three_support_top", material="weak", nelx=40, nely=14)
+    lat = scene.lattice
+    x = lat.positions[:, 0]
+    chi = np.where(np.linalg.norm(lat.positions - np.array([10.0, 5.0]), axis=1) <= 3.0, 1.0, 1e-3)
+    chi[np.abs(x - 0.5 * x.max()) <= 1.0] = 1.0
+    problem = dn.equilibrium_problem(scene, 1.0)
+    return problem.with_kappa(bond_penalty(chi, lat.bonds, scene.optimization.p))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("part", choices=("protocols", "increments", "rates", "settings"))
+    parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts"))
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
                         help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
@@ -159,6 +199,8 @@ def main():
         increments()
     elif args.part == "settings":
         settings()
+    elif args.part == "shifts":
+        shifts()
     else:
         rates(args.solvers, args.slow, args.figure)
 
