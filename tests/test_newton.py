@@ -415,7 +415,7 @@ def test_a_mechanism_is_shifted_at_a_partial_projection(three_support_top, monke
     """Void particles on the plateau leave even the fully projected tangent singular: it is
     shifted. Shifting a partially projected one keeps the negative curvature of compressed grey
     material, and the path converges in far fewer iterations than with the full projection
-    (measured 945 against 3,249 on this scene), to the same state."""
+    (``bench_quasistatic.py shifts``: 541 against 3,249 on this scene), to the same state."""
     from solvers.newton import tangent
 
     island, _ = island_problem(three_support_top, 1.0, 0.0)

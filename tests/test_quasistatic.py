@@ -132,6 +132,20 @@ def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
     assert warm.energy == pytest.approx(first.energy, rel=1e-10) and warm.iterations < first.iterations
 
 
+def test_a_warm_path_that_keeps_failing_is_dropped():
+    """Warm states that lead nowhere (noise): after WARM_FAILURES levels in a row whose warm start
+    failed, the rest of the path loads from its own states, to the cold answer."""
+    from solvers.newton.quasistatic import WARM_FAILURES
+
+    scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
+    cold = dn.analyze(scene, chi=0.3)
+    noise = np.random.default_rng(1).normal(0.0, 0.3, cold.stats["path_states"].shape)
+    warm = dn.analyze(scene, chi=0.3, warm_path=noise, warm_iterations=5)
+    assert warm.converged and warm.stats["warm_start"].startswith("path, dropped after load factor")
+    assert warm.energy == pytest.approx(cold.energy, rel=1e-10)
+    assert warm.iterations <= cold.iterations + 5 * WARM_FAILURES + 5  # no warm attempts after the drop
+
+
 def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
     """level_rtol = 1e-6 at the levels before the last, rtol at the last: on the weak column the
     same snaps, the same answer to rtol, converged to rtol, and fewer iterations than the

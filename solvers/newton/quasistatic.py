@@ -10,7 +10,8 @@ first unstable load factor the structure leaves its branch along the mode of the
 eigenvalue (the direction that lowers Π; + on a tie, so a symmetric scene chooses
 deterministically) and is minimised at fixed load into the stable state it falls into,
 recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a neighbouring
-design at the same levels, as the optimiser keeps them) starts each level close to its answer.
+design at the same levels, as the optimiser keeps them) starts each level close to its answer;
+after WARM_FAILURES levels in a row whose warm start failed, the rest loads from its own states.
 Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). A fall
 (after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
 (grey and void material on the force plateau: the projected model calls it flat and the line
@@ -44,6 +45,7 @@ JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor
 JUMP_RATIO = 1.0  # Newton's correction larger than the predictor's step (κ-weighted Δδ): the branch was left
 TIE_RTOL = 1e-6  # the two sides of a mode lower Π alike to this (relative): a symmetric bifurcation
 MOVED_PARTICLES = 10  # particles listed per snap event
+WARM_FAILURES = 2  # warm levels failing in a row after which the rest of the path loads from its own states
 
 
 def path_levels(path_increment: float) -> np.ndarray:
@@ -67,18 +69,25 @@ def follow_path(session: Session, warm_path=None):
     lam, point = 0.0, model.point(problem.imposed_displacements(0.0))
     history = [(0.0, point.u)]
     certificate = None
+    warm_failures = 0  # consecutive levels whose warm start failed
     if session.path:
         session.path.start()
     for k, target in enumerate(levels):
         ctx.rtol = None if k == len(levels) - 1 else max(opts.level_rtol, opts.rtol)  # the answer: rtol
         try:
-            lam, point, certificate, history = _advance(session, lam, point, history, float(target),
-                                                        None if warm is None else warm[k], events, weights)
+            warm_u = None if warm is None else warm[k]
+            lam, point, certificate, history, warm_failed = _advance(session, lam, point, history, float(target),
+                                                                     warm_u, events, weights)
         except Failure as failure:
             reason = "min-increment" if failure.reason not in ("max-iterations", "callback") else failure.reason
             return session.finish(point.u, False, reason, lam, certificate=certificate, protocol="path",
                                   events=events, last_increment_failure=failure.reason,
                                   path_states=np.array(states) if states else None)
+        warm_failures = warm_failures + 1 if warm_failed else 0
+        if warm is not None and warm_failures == WARM_FAILURES:
+            warm = None
+            session.extras["warm_start"] = f"path, dropped after load factor {lam:.4f}"
+            ctx.monitor.note(f"{WARM_FAILURES} warm levels in a row failed: the rest of the path loads from its own")
         states.append(point.u.copy())
         if session.path:
             session.path.add(model, lam, point)
@@ -115,7 +124,7 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
 
 def _advance(session: Session, lam: float, point: Point, history, target: float, warm_u, events, weights):
     """From the stable state ``point`` at ``lam`` to the load level ``target``:
-    (target, stable point there, its certificate, predictor history).
+    (target, stable point there, its certificate, predictor history, did the warm start fail?).
 
     The level has ``level_iterations`` Newton iterations, renewed after a snap. An increment
     after which Newton has left the branch (:func:`_jumped`) is retried at half the size down to
@@ -124,7 +133,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
     ctx, opts = session.ctx, session.opts
     budget_end = ctx.counts.iterations + opts.level_iterations
     step = target - lam
-    certificate = None
+    certificate, warm_failed = None, False
     while lam < target - 1e-15:
         trial_lam = min(target, lam + step)
         if target - trial_lam < 1e-12:
@@ -143,7 +152,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             ctx.counts.failed(failure.reason)
             ctx.monitor.note(f"load factor {trial_lam:.4f} from {lam:.4f} failed ({failure})")
             if start is not None:
-                warm_u = None  # the neighbour's state did not lead here: load from our own
+                warm_u, warm_failed = None, True  # the neighbour's state did not lead here: load from our own
                 continue
             rescued = _rescue(session, history, trial_lam) if failure.reason == "max-increment-iterations" else None
             if rescued is not None:
@@ -176,7 +185,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
         history = (history + [(trial_lam, trial.u)])[-2:]
         step = min(target - trial_lam, 2.0 * (trial_lam - lam))  # after a cut, grow back gradually
         lam, point = trial_lam, trial
-    return lam, point, certificate, history
+    return lam, point, certificate, history, warm_failed
 
 
 def _settle(session: Session, history, lam: float, failure: Failure):

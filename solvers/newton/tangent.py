@@ -41,6 +41,7 @@ class Linearisation:
         self.factor_coefficients = None  # its bond blocks, for K·v products
         self.kind, self.tau_used = "true", 0.0
         self.indefinite = False
+        self.mechanism = False  # the last factorisation needed a shift: the next goes to it straight away
 
     def _factorize(self, matrix, shift=0.0):
         t0 = time.perf_counter()
@@ -64,7 +65,7 @@ class Linearisation:
                 self.last_failed_dof = describe_dof(model.free, error.column)
                 if tau == 0.0:
                     self.failed_true += 1
-                if not indefinite or tau >= 1.0:
+                if not indefinite or tau >= 1.0 or self.mechanism:
                     self.monitor.note(f"tangent (tau = {tau:g}) not positive definite: "
                                       f"{dof_text(self.last_failed_dof)} has no stiffness; shifting")
                     break
@@ -72,7 +73,7 @@ class Linearisation:
                                   f"{dof_text(self.last_failed_dof)} lost its stiffness")
                 tau = TAU_FIRST if tau == 0.0 else min(1.0, 10.0 * tau)
                 continue
-            self.indefinite = indefinite
+            self.indefinite, self.mechanism = indefinite, False
             if indefinite:  # relax towards the true tangent, but not straight back to a level that just failed
                 self.tau = tau if failed else (0.25 * tau if 0.25 * tau >= TAU_MIN else 0.0)
             else:
@@ -84,41 +85,45 @@ class Linearisation:
         if not allow_shift:
             raise Failure("singular-tangent", f"the tangent is not positive definite: "
                                               f"{dof_text(self.last_failed_dof)} has no stiffness")
-        return self._factor_shifted(point, matrix, coefficients, tau)
+        return self._factor_shifted(point, matrix, coefficients, tau if indefinite else None)
 
-    def _factor_shifted(self, point: Point, matrix, coefficients, tau: float) -> str:
+    def _factor_shifted(self, point: Point, matrix, coefficients, tau: float | None) -> str:
         """A mechanism (particles without stiffness, e.g. void on a plateau): add a small diagonal shift.
 
-        The shift is tried first on the partially projected tangents (τ = TAU_FIRST, then
-        SHIFT_TAUS), and the τ that factored is where the next factorisation starts: a full
-        projection drops the negative curvature of grey material on the compressive plateau,
-        and Newton with it converges only linearly (measured: a post-snap level of the main
-        job's step-8 design crawled at ~1 % per iteration for thousands of iterations).
+        ``matrix`` is the tangent that failed at projection ``tau`` (None: no block is indefinite,
+        so projecting changes nothing and only ``matrix`` is shifted). The shift is tried on the
+        least projection first: SHIFT_TAUS (from ``tau`` up, or all of them after a failure at
+        τ = 1), then the full projection: a full projection drops the
+        negative curvature of grey material on the compressive plateau, and Newton with it
+        converges only linearly (``bench_quasistatic.py shifts``). The τ that factored is where
+        the next factorisation starts, and while the mechanism lasts the next one goes to the
+        shift after a single unshifted attempt instead of climbing the projection ladder again.
         """
         model = self.model
         diagonal = matrix.data[model.assembler.pattern(model.triangle)[3]]
         base = float(np.mean(np.abs(diagonal))) if len(diagonal) else 1.0
         base = base if base > 0 and np.isfinite(base) else 1.0
-        if tau >= 1.0:
-            for partial in SHIFT_TAUS:
-                trial, trial_coefficients, _ = model.tangent(point, partial)
-                for exponent in (-10, -8):
-                    try:
-                        self._factorize(trial, shift=base * 10.0**exponent)
-                    except NotPositiveDefinite:
-                        continue
-                    self.shifted_steps += 1
-                    self.tau = partial
-                    return self._hold(point, "shifted", partial, trial_coefficients)
-        for exponent in (-10, -8, -6, -4, -2):
-            try:
-                self._factorize(matrix, shift=base * 10.0**exponent)
-            except NotPositiveDefinite as error:
-                self.last_failed_dof = describe_dof(model.free, error.column)
-                continue
-            self.shifted_steps += 1
-            self.tau = 1.0
-            return self._hold(point, "shifted", tau, coefficients)
+        if tau is None:
+            ladder, tau = [1.0], 1.0
+        else:
+            ladder = [t for t in sorted({*SHIFT_TAUS, tau, 1.0}) if t >= tau or tau >= 1.0]
+        assembled = tau  # the projection ``matrix`` holds
+        for partial in ladder:
+            if partial != assembled:
+                matrix, coefficients, _ = model.tangent(point, partial)
+                assembled = partial
+            exponents = (-10, -8, -6, -4, -2) if partial >= 1.0 else (-10, -8)
+            for exponent in exponents:
+                try:
+                    self._factorize(matrix, shift=base * 10.0**exponent)
+                except NotPositiveDefinite as error:
+                    self.last_failed_dof = describe_dof(model.free, error.column)
+                    continue
+                self.shifted_steps += 1
+                self.tau, self.mechanism = partial, True
+                return self._hold(point, "shifted", partial, coefficients)
+            if partial >= 1.0:
+                break
         raise Failure("singular-tangent", f"no positive-definite tangent: {dof_text(self.last_failed_dof)} "
                                           f"has no stiffness")
 
