@@ -122,8 +122,6 @@ class Linearisation:
                 self.shifted_steps += 1
                 self.tau, self.mechanism = partial, True
                 return self._hold(point, "shifted", partial, coefficients)
-            if partial >= 1.0:
-                break
         raise Failure("singular-tangent", f"no positive-definite tangent: {dof_text(self.last_failed_dof)} "
                                           f"has no stiffness")
 
