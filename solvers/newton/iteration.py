@@ -13,10 +13,6 @@ from .options import NewtonOptions
 from .saddle import escape_saddle
 from .tangent import Linearisation
 
-# Within HOLD_NEAR × the tolerance a shifted step holds soft DOFs whose residual is below HOLD_FRACTION × it
-# and which hold back at most HOLD_FRACTION × etol of the energy scale between them (tangent._held_dofs).
-HOLD_NEAR, HOLD_FRACTION = 10.0, 0.1
-
 
 @dataclass
 class Counts:
@@ -121,11 +117,7 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
             kind = "chord"
             reuses += 1
         else:
-            # only at the answer's own tolerance (the path's last level, every continuation increment):
-            # held at the path's earlier levels, void moved the states later falls land in (test_newton's column)
-            near = rnorm <= HOLD_NEAR * tol and ctx.rtol is None
-            kind = lin.factor(point, hold_below=HOLD_FRACTION * tol if near else 0.0,
-                              hold_energy=HOLD_FRACTION * opts.etol * point.energy_scale)
+            kind = lin.factor(point)
             reuses = 0
         r_f = point.residual[free]
         p_f = -lin.solve(r_f)

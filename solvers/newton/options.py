@@ -31,7 +31,7 @@ class NewtonOptions:
     estimate_eigenvalue: bool = True  # the certificate's smallest eigenvalue and mode (inertia alone: False)
     certificate_tolerance: float = DEFAULT_RELATIVE_TOLERANCE  # eigenvalues below −this × max K_ii: unstable
     rtol: float = 1e-10  # residual tolerance relative to the force scale
-    level_rtol: float = 1e-9  # ... at the path's levels before the last (1e-6 moved the path: README)
+    level_rtol: float = 1e-10  # ... at the path's levels before the last (looser is cheaper, but moves branches)
     atol: float | None = None  # absolute residual floor, kN (None: solvers.newton.default_atol)
     etol: float = 1e-8  # energy the last step left to gain, relative to the energy scale
     max_iterations: int = 500  # continuation: Newton iterations in total, over all increments

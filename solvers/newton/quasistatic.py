@@ -12,7 +12,7 @@ deterministically) and is minimised at fixed load into the stable state it falls
 recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a neighbouring
 design at the same levels, as the optimiser keeps them) starts each level close to its answer;
 after WARM_FAILURES levels in a row whose warm start failed, the rest loads from its own states.
-Levels before the last converge to ``level_rtol`` (1e-9; the last, the answer, to ``rtol``). A fall
+Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). A fall
 (after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
 (grey and void material on the force plateau: the projected model calls it flat and the line
 search cuts every step to a few percent) is minimised by L-BFGS (scipy) down to FALL_RTOL and

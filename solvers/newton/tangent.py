@@ -20,8 +20,6 @@ from .model import Model, Point
 
 TAU_FIRST, TAU_MIN = 1e-2, 1e-3  # first partial projection after a failure; below this, true tangent
 SHIFT_TAUS = (TAU_FIRST, 0.1)  # partial projections a mechanism's shift is tried on before the full one
-SHIFT_EXPONENTS = (-10, -8, -6, -4, -2)  # a mechanism's shift: 10^e × the mean K_ii (partial projections: the first two)
-HOLD_STIFFNESS = 1e-6  # a shifted step may hold converged DOFs whose |K_ii| is below this × the mean K_ii
 
 
 class Linearisation:
@@ -52,12 +50,8 @@ class Linearisation:
         finally:
             self.seconds_factorisation += time.perf_counter() - t0
 
-    def factor(self, point: Point, allow_shift: bool = True, hold_below: float = 0.0, hold_energy: float = 0.0) -> str:
-        """Factor the least-projected tangent at ``point`` that is positive definite; its kind.
-
-        Where a shift is needed, free DOFs whose residual is at most ``hold_below`` (kN) and
-        whose |K_ii| is below HOLD_STIFFNESS × the mean K_ii are held for the step, as many as
-        hold back at most ``hold_energy`` (kN·mm, Σ r_i²/2K_ii) between them."""
+    def factor(self, point: Point, allow_shift: bool = True) -> str:
+        """Factor the least-projected tangent at ``point`` that is positive definite; its kind."""
         model = self.model
         self.factor_at = None
         tau = self.tau
@@ -91,11 +85,9 @@ class Linearisation:
         if not allow_shift:
             raise Failure("singular-tangent", f"the tangent is not positive definite: "
                                               f"{dof_text(self.last_failed_dof)} has no stiffness")
-        return self._factor_shifted(point, matrix, coefficients, tau if indefinite else None,
-                                    hold_below, hold_energy)
+        return self._factor_shifted(point, matrix, coefficients, tau if indefinite else None)
 
-    def _factor_shifted(self, point: Point, matrix, coefficients, tau: float | None, hold_below: float,
-                        hold_energy: float) -> str:
+    def _factor_shifted(self, point: Point, matrix, coefficients, tau: float | None) -> str:
         """A mechanism (particles without stiffness, e.g. void on a plateau): add a small diagonal shift.
 
         ``matrix`` is the tangent that failed at projection ``tau`` (None: no block is indefinite,
@@ -106,23 +98,11 @@ class Linearisation:
         converges only linearly (``bench_quasistatic.py shifts``). The τ that factored is where
         the next factorisation starts, and while the mechanism lasts the next one goes to the
         shift after a single unshifted attempt instead of climbing the projection ladder again.
-
-        Converged soft DOFs are held (their diagonal raised by the mean K_ii): a void particle
-        with almost no stiffness of its own would otherwise drift by r/shift every iteration,
-        and the drift keeps grey material bonded to it from converging. Measured on
-        three_support_settlement weak at OC step 15 (``benchmarks/replay_step.py``): a grey
-        island on void bonds stuck at a relative residual of 1.1e-10 for 150 iterations,
-        converged in one step with the void held (tests/test_soft_dofs.py). Which DOFs, and
-        when, the caller decides (iteration.py: near convergence at the answer's tolerance,
-        residuals below a tenth of it, the energy they hold back budgeted); the convergence
-        test still checks every DOF.
         """
         model = self.model
-        slots = model.assembler.pattern(model.triangle)[3]
-        diagonal = matrix.data[slots]
+        diagonal = matrix.data[model.assembler.pattern(model.triangle)[3]]
         base = float(np.mean(np.abs(diagonal))) if len(diagonal) else 1.0
         base = base if base > 0 and np.isfinite(base) else 1.0
-        residual = np.abs(point.residual[model.free])
         if tau is None:
             ladder, tau = [1.0], 1.0
         else:
@@ -132,11 +112,7 @@ class Linearisation:
             if partial != assembled:
                 matrix, coefficients, _ = model.tangent(point, partial)
                 assembled = partial
-            held = _held_dofs(residual, matrix.data[slots], base, hold_below, hold_energy)
-            if held.size:
-                matrix = matrix.copy()
-                matrix.data[slots[held]] += base
-            exponents = SHIFT_EXPONENTS if partial >= 1.0 else SHIFT_EXPONENTS[:2]
+            exponents = (-10, -8, -6, -4, -2) if partial >= 1.0 else (-10, -8)
             for exponent in exponents:
                 try:
                     self._factorize(matrix, shift=base * 10.0**exponent)
@@ -190,17 +166,3 @@ class Linearisation:
             return self.backend.solve(rhs)
         finally:
             self.seconds_solve += time.perf_counter() - t0
-
-
-def _held_dofs(residual: np.ndarray, diagonal: np.ndarray, base: float, below: float, energy: float) -> np.ndarray:
-    """Indices of the soft, converged DOFs a shifted step holds: |r_i| ≤ ``below``, |K_ii| ≤
-    HOLD_STIFFNESS × ``base``, the least energetic first while Σ r_i²/2K_ii (K_ii floored at the
-    smallest shift) stays within ``energy``: holding must not hide energy the convergence test
-    would have asked for."""
-    candidates = np.flatnonzero((residual <= below) & (np.abs(diagonal) <= HOLD_STIFFNESS * base))
-    if not candidates.size:
-        return candidates
-    stiffness = np.maximum(np.abs(diagonal[candidates]), base * 10.0**SHIFT_EXPONENTS[0])
-    release = residual[candidates] ** 2 / (2.0 * stiffness)
-    order = np.argsort(release, kind="stable")
-    return candidates[order[np.cumsum(release[order]) <= energy]]

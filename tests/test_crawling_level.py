@@ -1,0 +1,35 @@
+"""A load level where Newton crawls (issue 10, open): three_support_settlement weak at OC step 15.
+
+The stored state is the last iterate of the level λ = 0.475 (``benchmarks/replay_step.py``): a
+grey chain on the bottom edge (χ 0.13–0.21), bonded to the rest only through void particles, at
+a relative residual of 1.1e-10 against the level's 1e-10, every iteration a shifted one, void
+particles drifting by r/shift (1.3e-4 mm) each iteration. Holding the converged soft DOFs
+converges it in one step (tried at commit 4746bf3 and reverted: benchmarks/README.md); today
+Newton gains 0.5 % a step. This test fails until a level like this converges quickly; when it
+passes, remove the xfail.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solvers.newton import iteration, tangent
+from solvers.newton.events import Failure
+from solvers.newton.options import NewtonOptions
+from solvers.newton.stepping import Session
+
+STATE = Path(__file__).parent / "data" / "settlement_weak_crawling_level.npz"
+
+
+@pytest.mark.xfail(strict=True, raises=Failure, reason="issue 10: Newton crawls at grey islands on void bonds")
+def test_a_crawling_level_converges_in_a_few_iterations(case):
+    with np.load(STATE) as saved:
+        chi, u, load_factor = saved["chi"], saved["u"], float(saved["load_factor"])
+    problem, _ = case("three_support_settlement", chi, material="weak")
+    session = Session(problem, NewtonOptions(rtol=1e-11), None, False, None, None, None, False)
+    ctx = session.ctx
+    ctx.lin.tau, ctx.lin.mechanism = tangent.TAU_FIRST, True  # where the crawling level's Newton was
+    start = ctx.model.point(u)
+    assert np.allclose(start.u[problem.prescribed_dofs], load_factor * problem.prescribed_mm)
+    iteration.iterate(ctx, start, load_factor, 1, 10)
+    assert ctx.convergence.relative_residual < 1e-11
