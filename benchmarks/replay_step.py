@@ -1,7 +1,7 @@
 """Replay the equilibrium analysis of the OC step after a checkpoint, with Newton's notes.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/replay_step.py CHECKPOINT CASE MATERIAL
-     [--option NAME=VALUE ...] [--iterations FIRST:LAST]
+     [--option NAME=VALUE ...] [--iterations FIRST:LAST] [--report-from LAMBDA]
 
 CHECKPOINT is a ``checkpoint.npz`` written by ``deto run`` or ``bench_paper_runs.py`` (the
 design to analyse next and the last path's states, the warm path). Prints every Newton note
@@ -47,7 +47,7 @@ def main():
     print(f"step {step + 1} of {args.case} {args.material}: {problem.n_particles} particles, "
           f"warm path {None if warm is None else warm.shape}")
 
-    seen = {"iterations": 0, "tangent_notes": 0, "reported": False, "point": None}
+    seen = {"iterations": 0, "tangent_notes": 0, "reported": False, "point": None, "model": None}
     original_line_search = iteration.line_search
 
     def line_search(model, point, *rest, **keywords):  # keeps the last iterate for the residual report
@@ -69,7 +69,8 @@ def main():
             return
         print(f"[{time.perf_counter() - started:7.1f} s, iteration {seen['iterations']:6d}] {line}")
         failed_at = float(line.split("load factor ", 1)[1].split()[0]) if "failed (max-increment" in line else None
-        if failed_at is not None and failed_at >= args.report_from and not seen["reported"]:
+        if failed_at is not None and failed_at >= args.report_from and not seen["reported"] \
+                and seen["point"] is not None:
             seen["reported"] = True
             _report_residual(seen["model"], seen["point"], chi, problem)
 
