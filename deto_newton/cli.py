@@ -20,7 +20,7 @@ from .optimize import optimize
 from .output import read_design_npz
 from .plots import plot_force_displacement
 from .potentials import potential_names
-from .run_output import PATH_POINTS, force_displacement, write_run, write_step_dump
+from .run_output import PATH_POINTS, fallback_steps, force_displacement, write_run, write_step_dump
 from .scene import load_case
 from . import study
 
@@ -33,6 +33,16 @@ def describe_equilibrium(result) -> str:
     if not result.converged or load < 1.0:
         text += f"; NOT at the full load: load factor {load:.4g} ({result.reason})"
     return text
+
+
+def _fallback_text(opt) -> str:
+    """"; step(s) ... finished by the FIRE fallback" when some OC step's analysis was not on the run's protocol."""
+    steps = fallback_steps(opt.history)
+    if not steps:
+        return ""
+    listed = ", ".join(map(str, steps[:10])) + (", ..." if len(steps) > 10 else "")
+    return (f"; {len(steps)} of {len(opt.history)} steps finished by the FIRE fallback, not on the "
+            f"{opt.stats.get('protocol')} (step {listed}: history.csv)")
 
 
 class CommandError(Exception):
@@ -89,7 +99,8 @@ def _cmd_run(args) -> int:
     state = "converged" if opt.converged else f"stopped: {opt.reason}"
     eq = opt.equilibrium
     print(f"deto: {state} after {len(opt.history)} steps in {opt.seconds:.1f} s; "
-          f"U_tot = {eq.energy:.6e} kN·mm, reaction {eq.reaction:.4g} kN; {describe_equilibrium(eq)}")
+          f"U_tot = {eq.energy:.6e} kN·mm, reaction {eq.reaction:.4g} kN; {describe_equilibrium(eq)}"
+          f"{_fallback_text(opt)}")
     print(f"deto: figures in {out}: " + ", ".join(Path(files[k]).name for k in files if k.endswith("_png")))
     return 0 if opt.reason != "equilibrium-failed" else 1
 

@@ -53,6 +53,12 @@ def traced_curve(scene: Scene, chi: np.ndarray, equilibrium):
                    protocol="continuation")
 
 
+def fallback_steps(history) -> list[int]:
+    """The OC steps whose analysis Newton gave up on and the FIRE fallback finished: those
+    states are not on the run's protocol (history's ``protocol`` column says "... + fire fallback")."""
+    return [int(row["step"]) for row in history if "fallback" in str(row.get("protocol") or "")]
+
+
 def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str, options: dict) -> dict:
     """Write summary.json, history.csv, design.npz, dump.final.txt and PNG figures; return their paths."""
     out_dir = Path(out_dir)
@@ -86,6 +92,7 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
         "reason": opt.reason,
         "steps": len(opt.history),
         "protocol": opt.stats.get("protocol"),
+        "fallback_steps": fallback_steps(opt.history),
         "final": {
             "energy_kN_mm": eq.energy,
             "reaction_kN": eq.reaction,

@@ -19,6 +19,7 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
     summary = json.loads((out / "summary.json").read_text())
     final = summary["final"]
     assert summary["protocol"] == "path" and final["equilibrium_protocol"] == "path"
+    assert summary["fallback_steps"] == [] and "FIRE fallback" not in last_line
     assert final["stable"] is True and final["certificate"]["negative_eigenvalues"] == 0
     assert final["load_factor"] == 1.0
     # the force–displacement curve is the reported state's own quasi-static path: it ends there
@@ -29,3 +30,18 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
     history = read_history_csv(out / "history.csv")
     assert [row["protocol"] for row in history] == ["path"] * 3
     assert all(row["stable"] in (True, "True") and float(row["load_factor"]) == 1.0 for row in history)
+
+
+def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary(tmp_path, capsys):
+    """A level budget of one Newton iteration makes every path give up; FIRE finishes each step."""
+    out = tmp_path / "run"
+    status = main(["run", "three_support_top", "--material", "weak", "--set", "lattice.nelx=20",
+                   "--set", "lattice.nely=8", "--set", "solver.newton.level_iterations=1", "--max-steps", "2",
+                   "--out", str(out), "--quiet"])
+    assert status == 0
+    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    assert "2 of 2 steps finished by the FIRE fallback, not on the path (step 1, 2: history.csv)" in last_line
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["fallback_steps"] == [1, 2]
+    history = read_history_csv(out / "history.csv")
+    assert [row["protocol"] for row in history] == ["path + fire fallback"] * 2
