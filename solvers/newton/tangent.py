@@ -125,7 +125,7 @@ class Linearisation:
             if held.size:
                 matrix = matrix.copy()
                 matrix.data[slots[held]] += base
-            exponents = (-10, -8, -6, -4, -2) if partial >= 1.0 else (-10, -8)
+            exponents = (-12, -10, -8, -6, -4, -2) if partial >= 1.0 else (-12, -10, -8)
             for exponent in exponents:
                 try:
                     self._factorize(matrix, shift=base * 10.0**exponent)
