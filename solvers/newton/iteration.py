@@ -117,7 +117,7 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
             kind = "chord"
             reuses += 1
         else:
-            kind = lin.factor(point, round_off=ctx.atol)  # a shifted step holds soft DOFs at round-off
+            kind = lin.factor(point)
             reuses = 0
         r_f = point.residual[free]
         p_f = -lin.solve(r_f)

@@ -6,8 +6,7 @@ tangent indefinite. Then the negative parts of every bond block's k and F/L are 
 tangent factors, and relaxed by 4× after each first-try success (below 1e-3: the true
 tangent, for quadratic convergence). The least modification that factors converges much
 faster than a full projection (benchmarks/README.md). A tangent that does not factor even at
-τ = 1 (a mechanism) gets a small diagonal shift, and in a shifted step the soft DOFs whose
-residual is at round-off are held (:func:`_held_dofs`).
+τ = 1 (a mechanism) gets a small diagonal shift.
 """
 from __future__ import annotations
 
@@ -21,7 +20,6 @@ from .model import Model, Point
 
 TAU_FIRST, TAU_MIN = 1e-2, 1e-3  # first partial projection after a failure; below this, true tangent
 SHIFT_TAUS = (TAU_FIRST, 0.1)  # partial projections a mechanism's shift is tried on before the full one
-HOLD_STIFFNESS = 1e-6  # a shifted step holds DOFs at round-off whose |K_ii| is below this × the mean K_ii
 
 
 class Linearisation:
@@ -52,11 +50,8 @@ class Linearisation:
         finally:
             self.seconds_factorisation += time.perf_counter() - t0
 
-    def factor(self, point: Point, allow_shift: bool = True, round_off: float = 0.0) -> str:
-        """Factor the least-projected tangent at ``point`` that is positive definite; its kind.
-
-        Where a shift is needed, soft free DOFs whose residual is at most ``round_off`` (kN) are
-        held for the step (:func:`_held_dofs`)."""
+    def factor(self, point: Point, allow_shift: bool = True) -> str:
+        """Factor the least-projected tangent at ``point`` that is positive definite; its kind."""
         model = self.model
         self.factor_at = None
         tau = self.tau
@@ -90,9 +85,9 @@ class Linearisation:
         if not allow_shift:
             raise Failure("singular-tangent", f"the tangent is not positive definite: "
                                               f"{dof_text(self.last_failed_dof)} has no stiffness")
-        return self._factor_shifted(point, matrix, coefficients, tau if indefinite else None, round_off)
+        return self._factor_shifted(point, matrix, coefficients, tau if indefinite else None)
 
-    def _factor_shifted(self, point: Point, matrix, coefficients, tau: float | None, round_off: float) -> str:
+    def _factor_shifted(self, point: Point, matrix, coefficients, tau: float | None) -> str:
         """A mechanism (particles without stiffness, e.g. void on a plateau): add a small diagonal shift.
 
         ``matrix`` is the tangent that failed at projection ``tau`` (None: no block is indefinite,
@@ -103,15 +98,11 @@ class Linearisation:
         converges only linearly (``bench_quasistatic.py shifts``). The τ that factored is where
         the next factorisation starts, and while the mechanism lasts the next one goes to the
         shift after a single unshifted attempt instead of climbing the projection ladder again.
-        Soft DOFs whose residual is at most ``round_off`` are held (their diagonal raised by the
-        mean K_ii; :func:`_held_dofs`).
         """
         model = self.model
-        slots = model.assembler.pattern(model.triangle)[3]
-        diagonal = matrix.data[slots]
+        diagonal = matrix.data[model.assembler.pattern(model.triangle)[3]]
         base = float(np.mean(np.abs(diagonal))) if len(diagonal) else 1.0
         base = base if base > 0 and np.isfinite(base) else 1.0
-        residual = np.abs(point.residual[model.free])
         if tau is None:
             ladder, tau = [1.0], 1.0
         else:
@@ -121,11 +112,7 @@ class Linearisation:
             if partial != assembled:
                 matrix, coefficients, _ = model.tangent(point, partial)
                 assembled = partial
-            held = _held_dofs(residual, matrix.data[slots], base, round_off)
-            if held.size:
-                matrix = matrix.copy()
-                matrix.data[slots[held]] += base
-            exponents = (-12, -10, -8, -6, -4, -2) if partial >= 1.0 else (-12, -10, -8)
+            exponents = (-10, -8, -6, -4, -2) if partial >= 1.0 else (-10, -8)
             for exponent in exponents:
                 try:
                     self._factorize(matrix, shift=base * 10.0**exponent)
@@ -179,17 +166,3 @@ class Linearisation:
             return self.backend.solve(rhs)
         finally:
             self.seconds_solve += time.perf_counter() - t0
-
-
-def _held_dofs(residual: np.ndarray, diagonal: np.ndarray, base: float, round_off: float) -> np.ndarray:
-    """Indices of the DOFs a shifted step holds: |r_i| ≤ ``round_off`` and |K_ii| ≤ HOLD_STIFFNESS × ``base``.
-
-    A shifted step moves a DOF in the tangent's near-null space (a cluster of void particles
-    moving rigidly) by r_i / shift: a residual at round-off, divided by a shift of 1e-10 × the
-    mean K_ii, moved void by 1e-4 mm every iteration, and grey material bonded to that void
-    never converged (three_support_settlement weak, OC step 15: tests/test_crawling_level.py).
-    Held, such DOFs keep a residual the convergence test accepts anyway.
-    """
-    if round_off <= 0.0:
-        return np.empty(0, dtype=np.intp)
-    return np.flatnonzero((residual <= round_off) & (np.abs(diagonal) <= HOLD_STIFFNESS * base))
