@@ -20,9 +20,9 @@ from deto_newton.output import read_history_csv, write_history_csv
 RUNS = [("three_support_top", m) for m in ("lin", "weak")] + [
     (case, m) for case in ("three_support_settlement", "doubly_fixed_beam") for m in ("lin", "weak", "weak_c", "weak_t")]
 COLUMNS = ("case", "material", "protocol", "steps", "reason", "U", "reaction", "load_factor", "stable",
-           "snaps", "impure_steps", "wall_s", "slowest_step", "slowest_s", "slowest_iterations")
+           "snaps", "impure_steps", "retreats", "wall_s", "slowest_step", "slowest_s", "slowest_iterations")
 HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "reaction (kN)", "λ reached", "stable",
-          "snaps", "non-pure steps", "wall (s)", "slowest step (#, s, it)")
+          "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
 
 
 def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None) -> dict:
@@ -47,6 +47,7 @@ def run(case: str, material: str, out: Path, max_steps: int | None, protocol: st
         "stable": eq.stable if eq is not None else None,
         "snaps": sum(int(r.get("snaps") or 0) for r in history),
         "impure_steps": sum(r.get("protocol") not in (pure, "linear") for r in history),
+        "retreats": sum(int(r.get("retreats") or 0) for r in history),  # updates redone with half the move
         "wall_s": loop_s + max(called - new_s, 0.0),  # all steps (any session) + this call's overhead and final analysis
         "slowest_step": slowest["step"] if slowest else None, "slowest_s": slowest["seconds"] if slowest else None,
         "slowest_iterations": slowest["iterations"] if slowest else None,
@@ -62,7 +63,7 @@ def cells(row: dict) -> list[str]:
     reason = row["reason"] + (f" at step {row['steps'] + 1}" if row["reason"] == "equilibrium-failed" else "")
     return [row["case"], row["material"], row["protocol"], str(row["steps"]), reason, f(row["U"], ".6g"),
             f(row["reaction"], ".5g"), f(row["load_factor"], ".4g"), str(row["stable"]), str(row["snaps"]),
-            str(row["impure_steps"]), f(row["wall_s"], ".1f"), slow]
+            str(row["impure_steps"]), str(row.get("retreats", "–")), f(row["wall_s"], ".1f"), slow]
 
 
 def main():

@@ -19,6 +19,8 @@ class OptimizationState:
     displacements: np.ndarray | None  # (2N,) last equilibrium, the warm start of the next step
     history: list  # one dict per finished step
     path_states: np.ndarray | None = None  # (levels, 2N) last equilibrium's quasi-static path, the next warm path
+    analysed_chi: np.ndarray | None = None  # the last analysed design ...
+    s_hat: np.ndarray | None = None  # ... and its filtered sensitivities: where a retreat updates from
 
 
 def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> None:
@@ -26,8 +28,9 @@ def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> N
               "fingerprint": np.array(fingerprint)}
     if state.displacements is not None:
         arrays["displacements"] = state.displacements
-    if state.path_states is not None:
-        arrays["path_states"] = state.path_states
+    for name in ("path_states", "analysed_chi", "s_hat"):
+        if getattr(state, name) is not None:
+            arrays[name] = getattr(state, name)
     write_design_npz(path, **arrays)
 
 
@@ -44,5 +47,5 @@ def load_checkpoint(path: Path, fingerprint: str) -> OptimizationState:
             step=int(data["step"]), chi=data["chi"].copy(),
             displacements=data["displacements"].copy() if "displacements" in data else None,
             history=json.loads(str(data["history"])),
-            path_states=data["path_states"].copy() if "path_states" in data else None,
+            **{name: data[name].copy() for name in ("path_states", "analysed_chi", "s_hat") if name in data},
         )

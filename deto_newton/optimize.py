@@ -5,7 +5,7 @@ import hashlib
 import json
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -21,6 +21,9 @@ from .oc import oc_update
 from .scene import Scene, equilibrium_problem, validate_design
 from .sensitivity import sensitivities
 from .thermo import thermo_columns
+
+
+MAX_RETREATS = 3  # an OC update whose design has no equilibrium is redone with half the move, at most this often
 
 
 class OptimizationStep(dict):
@@ -41,7 +44,7 @@ class OptimizationResult:
     history: list[dict]
     equilibrium: EquilibriumResult | None
     converged: bool
-    reason: str  # "converged" (max |Δχ| < tol), "max-steps", "equilibrium-failed"
+    reason: str  # "converged" (max |Δχ| < tol), "max-steps", "equilibrium-failed" (after MAX_RETREATS retreats)
     seconds: float = 0.0
     stats: dict = field(default_factory=dict)
 
@@ -90,6 +93,12 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     ``checkpoint`` the state is saved atomically after every step; ``resume=True``
     continues from it and ends with exactly the history of an uninterrupted run
     (the timing columns aside).
+
+    A design whose equilibrium fails (Newton and its fallback gave up) is not the end of the
+    run while it can be avoided: the update that produced it is redone from the last analysed
+    design with half the move limit (:func:`_retreat`), at most MAX_RETREATS times in a row;
+    the move limit then doubles back after each step, up to ``optimization.move``. The
+    history's ``move`` column is the limit each update used, ``retreats`` how often it was halved.
     """
     opt = scene.optimization
     spec = solver_spec(solver)
@@ -119,16 +128,29 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         result = analyze_problem(problem, scene, solver=spec.name, workspace=workspace,
                                  **_warm(state, warm_start, protocol), **_step_options(solver_options))
         if not result.converged:
-            reason = "equilibrium-failed"
-            break
+            retreated = _retreat(state, target_volume, opt, time.perf_counter() - t0)
+            if retreated is None:
+                reason = "equilibrium-failed"
+                break
+            state = retreated
+            if progress:
+                last = state.history[-1]
+                sys.stderr.write(f"step {last['step']}: the updated design has no equilibrium ({result.reason}); "
+                                 f"update redone with move {last['move']:g}\n")
+            if checkpoint is not None:
+                save_checkpoint(checkpoint, state, fingerprint)
+            continue
         unit_energies = problem.potential.energy(result.elongations)
         s = sensitivities(state.chi, lattice.bonds, unit_energies, opt.p)
         s_hat = design_filter(state.chi, s) if design_filter is not None else s
-        new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=opt.alpha, move=opt.move, chi_min=opt.chi_min)
+        move = _next_move(state.history, opt.move)
+        new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=opt.alpha, move=move, chi_min=opt.chi_min)
         change = float(np.max(np.abs(new_chi - state.chi)))
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
+        record.update(move=move, retreats=0)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
-                                  history=state.history + [record], path_states=result.stats.get("path_states"))
+                                  history=state.history + [record], path_states=result.stats.get("path_states"),
+                                  analysed_chi=analysed_chi, s_hat=s_hat)
         if checkpoint is not None:
             save_checkpoint(checkpoint, state, fingerprint)
         reporter(record)
@@ -149,6 +171,30 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         converged=converged, reason=reason,
         seconds=time.perf_counter() - started, stats={"steps": state.step, "protocol": protocol},
     )
+
+
+def _next_move(history: list[dict], full_move: float) -> float:
+    """The move limit of the next update: twice the last one's (after a retreat), at most ``full_move``."""
+    last = history[-1].get("move") if history else None
+    return full_move if last is None else min(full_move, 2.0 * float(last))
+
+
+def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds: float) -> OptimizationState | None:
+    """The last OC update redone with half its move limit, from the last analysed design and its
+    sensitivities, because the design it produced has no equilibrium; None when that is not
+    possible (the first design, no sensitivities kept, or MAX_RETREATS retreats already). The
+    failed analysis's ``failed_seconds`` count in that step's ``seconds``."""
+    if not state.history or state.analysed_chi is None or state.s_hat is None:
+        return None
+    last = state.history[-1]
+    if int(last.get("retreats", 0)) >= MAX_RETREATS:
+        return None
+    move = 0.5 * float(last.get("move", opt.move))
+    chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=opt.alpha, move=move,
+                       chi_min=opt.chi_min)
+    amended = {**last, "max_change": float(np.max(np.abs(chi - state.analysed_chi))), "move": move,
+               "retreats": int(last.get("retreats", 0)) + 1, "seconds": float(last["seconds"]) + failed_seconds}
+    return replace(state, chi=chi, history=state.history[:-1] + [amended])
 
 
 def _warm(state: OptimizationState, enabled: bool, protocol: str) -> dict:

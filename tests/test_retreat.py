@@ -1,0 +1,99 @@
+"""An OC update whose design has no equilibrium is redone with half the move limit (optimize._retreat)."""
+import importlib
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import deto_newton as dn
+from deto_newton.oc import oc_update
+
+optimize_module = importlib.import_module("deto_newton.optimize")  # the package exports the function too
+
+
+def _scene():
+    return dn.load_case("cantilever", nelx=24, nely=9)
+
+
+def _failing_designs(monkeypatch, fail_calls):
+    """analyze_problem fails (as Newton and its fallback giving up) on the calls numbered in ``fail_calls``."""
+    real = optimize_module.analyze_problem
+    calls = {"n": 0}
+
+    def analyze_problem(problem, *args, **kwargs):
+        calls["n"] += 1
+        result = real(problem, *args, **kwargs)
+        if calls["n"] in fail_calls:
+            return replace(result, converged=False, reason="max-iterations (fallback failed)")
+        return result
+
+    monkeypatch.setattr(optimize_module, "analyze_problem", analyze_problem)
+    return calls
+
+
+def test_a_failed_design_is_replaced_by_a_half_move_update_and_the_run_goes_on(monkeypatch, tmp_path):
+    scene = _scene()
+    opt_settings = scene.optimization
+    steps = []
+    _failing_designs(monkeypatch, {3})  # the design made by step 2's update
+    opt = dn.optimize(scene, progress=False, max_steps=5, checkpoint=tmp_path / "checkpoint.npz",
+                      callback=lambda report: steps.append((report.chi.copy(), report)))
+    assert opt.reason == "max-steps" and len(opt.history) == 5
+    moves = [row["move"] for row in opt.history]
+    retreats = [row["retreats"] for row in opt.history]
+    assert moves == [opt_settings.move, opt_settings.move / 2, opt_settings.move, opt_settings.move,
+                     opt_settings.move]
+    assert retreats == [0, 1, 0, 0, 0]
+    # step 3 analysed the retreated design: the update of step 2's design with half the move
+    chi_2, chi_3 = steps[1][0], steps[2][0]
+    largest_change = np.max(np.abs(chi_3 - chi_2))
+    assert largest_change <= opt_settings.move / 2 + 1e-12
+    assert opt.history[1]["max_change"] == pytest.approx(largest_change, rel=1e-12)
+    n = scene.lattice.n_particles
+    for chi, _ in steps:  # the volume constraint holds for the retreated design too
+        assert abs(chi.sum() - opt_settings.f * n) < 1e-9 * n
+
+
+def test_the_retreat_is_the_oc_update_with_half_the_move(monkeypatch):
+    scene = _scene()
+    _failing_designs(monkeypatch, {3})
+    seen = []
+    opt = dn.optimize(scene, progress=False, max_steps=3, callback=lambda report: seen.append(report))
+    # redo step 2's update by hand from its analysed design and sensitivities
+    from deto_newton.filtering import SensitivityFilter
+    from deto_newton.scene import equilibrium_problem
+    from deto_newton.sensitivity import sensitivities
+
+    o, lattice = scene.optimization, scene.lattice
+    chi_2, result_2 = seen[1].chi, seen[1].equilibrium
+    problem = equilibrium_problem(scene, chi_2)
+    s = sensitivities(chi_2, lattice.bonds, problem.potential.energy(result_2.elongations), o.p)
+    s_hat = SensitivityFilter.from_lattice(lattice, o.r_min, o.beta)(chi_2, s) if o.filter else s
+    expected, _ = oc_update(chi_2, s_hat, o.f * lattice.n_particles, alpha=o.alpha, move=o.move / 2,
+                            chi_min=o.chi_min)
+    np.testing.assert_array_equal(seen[2].chi, expected)
+    assert opt.history[1]["retreats"] == 1
+
+
+def test_after_max_retreats_the_run_ends_in_equilibrium_failed(monkeypatch):
+    scene = _scene()
+    _failing_designs(monkeypatch, set(range(3, 3 + optimize_module.MAX_RETREATS + 1)))
+    opt = dn.optimize(scene, progress=False, max_steps=5)
+    assert opt.reason == "equilibrium-failed" and len(opt.history) == 2
+    assert opt.history[-1]["retreats"] == optimize_module.MAX_RETREATS
+    assert opt.history[-1]["move"] == scene.optimization.move / 2**optimize_module.MAX_RETREATS
+
+
+def test_a_run_resumed_after_a_retreat_matches_an_uninterrupted_one(monkeypatch, tmp_path):
+    scene = _scene()
+    calls = _failing_designs(monkeypatch, {3})
+    whole = dn.optimize(scene, progress=False, max_steps=4, checkpoint=tmp_path / "whole.npz")
+    calls["n"] = 0
+    part = dn.optimize(scene, progress=False, max_steps=2, checkpoint=tmp_path / "part.npz")
+    calls["n"] = 2  # the resumed run's first analysis is the third, the one that fails
+    resumed = dn.optimize(scene, progress=False, max_steps=4, checkpoint=tmp_path / "part.npz", resume=True)
+    timing = {"seconds", "solver_seconds"}
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in timing} for r in rows]  # noqa: E731
+    assert len(part.history) == 2
+    assert strip(resumed.history) == strip(whole.history)
+    np.testing.assert_array_equal(resumed.chi, whole.chi)
