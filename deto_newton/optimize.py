@@ -99,9 +99,6 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     design with half the move limit (:func:`_retreat`), at most MAX_RETREATS times in a row;
     the move limit then doubles back after each step, up to ``optimization.move``. The
     history's ``move`` column is the limit each update used, ``retreats`` how often it was halved.
-    While a retreat is possible Newton's FIRE fallback is held back: a nearby design's state on
-    the quasi-static path is preferred to a state of this design off it; the fallback is the
-    last resort, at the attempt after which no retreat is left.
     """
     opt = scene.optimization
     spec = solver_spec(solver)
@@ -129,8 +126,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         analysed_chi = state.chi
         problem = equilibrium_problem(scene, analysed_chi)
         result = analyze_problem(problem, scene, solver=spec.name, workspace=workspace,
-                                 **_warm(state, warm_start, protocol),
-                                 **_step_options(solver_options, settings, _can_retreat(state)))
+                                 **_warm(state, warm_start, protocol), **_step_options(solver_options))
         if not result.converged:
             retreated = _retreat(state, target_volume, opt, time.perf_counter() - t0)
             if retreated is None:
@@ -183,21 +179,16 @@ def _next_move(history: list[dict], full_move: float) -> float:
     return full_move if last is None else min(full_move, 2.0 * float(last))
 
 
-def _can_retreat(state: OptimizationState) -> bool:
-    """Can the update that made ``state.chi`` be redone (:func:`_retreat`)? Not for the first
-    design, without the last analysed design's sensitivities, or after MAX_RETREATS retreats."""
-    return (bool(state.history) and state.analysed_chi is not None and state.s_hat is not None
-            and int(state.history[-1].get("retreats", 0)) < MAX_RETREATS)
-
-
 def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds: float) -> OptimizationState | None:
     """The last OC update redone with half its move limit, from the last analysed design and its
     sensitivities, because the design it produced has no equilibrium; None when that is not
-    possible (:func:`_can_retreat`). The failed analysis's ``failed_seconds`` count in that
-    step's ``seconds``."""
-    if not _can_retreat(state):
+    possible (the first design, no sensitivities kept, or MAX_RETREATS retreats already). The
+    failed analysis's ``failed_seconds`` count in that step's ``seconds``."""
+    if not state.history or state.analysed_chi is None or state.s_hat is None:
         return None
     last = state.history[-1]
+    if int(last.get("retreats", 0)) >= MAX_RETREATS:
+        return None
     move = 0.5 * float(last.get("move", opt.move))
     chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=opt.alpha, move=move,
                        chi_min=opt.chi_min)
@@ -217,15 +208,10 @@ def _warm(state: OptimizationState, enabled: bool, protocol: str) -> dict:
     return {}
 
 
-def _step_options(solver_options: dict, settings, retreat_possible: bool) -> dict:
+def _step_options(solver_options: dict) -> dict:
     """A step's solver options: the certificate's eigenvalue estimate only where it was asked for
-    (every options type has ``estimate_eigenvalue``; the final analysis keeps its default), and
-    no fallback (Newton's FIRE) while a failure can still be met by a retreat, unless the caller
-    chose one."""
-    options = {"estimate_eigenvalue": False, **solver_options}
-    if retreat_possible and "fallback" not in solver_options and getattr(settings, "fallback", None) is not None:
-        options["fallback"] = None
-    return options
+    (every options type has ``estimate_eigenvalue``; the final analysis keeps its default)."""
+    return {"estimate_eigenvalue": False, **solver_options}
 
 
 def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], None]:

@@ -18,11 +18,10 @@ def _scene():
 def _failing_designs(monkeypatch, fail_calls):
     """analyze_problem fails (as Newton and its fallback giving up) on the calls numbered in ``fail_calls``."""
     real = optimize_module.analyze_problem
-    calls = {"n": 0, "fallbacks": []}
+    calls = {"n": 0}
 
     def analyze_problem(problem, *args, **kwargs):
         calls["n"] += 1
-        calls["fallbacks"].append(kwargs.get("fallback", "the scene's"))
         result = real(problem, *args, **kwargs)
         if calls["n"] in fail_calls:
             return replace(result, converged=False, reason="max-iterations (fallback failed)")
@@ -78,11 +77,9 @@ def test_the_retreat_is_the_oc_update_with_half_the_move(monkeypatch):
 
 def test_after_max_retreats_the_run_ends_in_equilibrium_failed(monkeypatch):
     scene = _scene()
-    calls = _failing_designs(monkeypatch, set(range(3, 3 + optimize_module.MAX_RETREATS + 1)))
+    _failing_designs(monkeypatch, set(range(3, 3 + optimize_module.MAX_RETREATS + 1)))
     opt = dn.optimize(scene, progress=False, max_steps=5)
     assert opt.reason == "equilibrium-failed" and len(opt.history) == 2
-    # FIRE is held back while a retreat is possible: the first design and the last attempt have it
-    assert calls["fallbacks"] == ["the scene's"] + [None] * (1 + optimize_module.MAX_RETREATS) + ["the scene's"]
     assert opt.history[-1]["retreats"] == optimize_module.MAX_RETREATS
     assert opt.history[-1]["move"] == scene.optimization.move / 2**optimize_module.MAX_RETREATS
 
@@ -100,9 +97,3 @@ def test_a_run_resumed_after_a_retreat_matches_an_uninterrupted_one(monkeypatch,
     assert len(part.history) == 2
     assert strip(resumed.history) == strip(whole.history)
     np.testing.assert_array_equal(resumed.chi, whole.chi)
-
-
-def test_a_fallback_the_caller_chose_is_kept(monkeypatch):
-    calls = _failing_designs(monkeypatch, set())
-    dn.optimize(_scene(), progress=False, max_steps=2, fallback="fire")
-    assert calls["fallbacks"][:2] == ["fire", "fire"]
