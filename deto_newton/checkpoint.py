@@ -23,12 +23,15 @@ class OptimizationState:
     s_hat: np.ndarray | None = None  # ... and its filtered sensitivities: where a retreat updates from
 
 
+OPTIONAL_ARRAYS = ("path_states", "analysed_chi", "s_hat")  # saved when set, None when absent from the file
+
+
 def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> None:
     arrays = {"step": np.array(state.step), "chi": state.chi, "history": np.array(json.dumps(state.history)),
               "fingerprint": np.array(fingerprint)}
     if state.displacements is not None:
         arrays["displacements"] = state.displacements
-    for name in ("path_states", "analysed_chi", "s_hat"):
+    for name in OPTIONAL_ARRAYS:
         if getattr(state, name) is not None:
             arrays[name] = getattr(state, name)
     write_design_npz(path, **arrays)
@@ -47,5 +50,5 @@ def load_checkpoint(path: Path, fingerprint: str) -> OptimizationState:
             step=int(data["step"]), chi=data["chi"].copy(),
             displacements=data["displacements"].copy() if "displacements" in data else None,
             history=json.loads(str(data["history"])),
-            **{name: data[name].copy() for name in ("path_states", "analysed_chi", "s_hat") if name in data},
+            **{name: data[name].copy() for name in OPTIONAL_ARRAYS if name in data},
         )

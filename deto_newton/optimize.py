@@ -44,7 +44,7 @@ class OptimizationResult:
     history: list[dict]
     equilibrium: EquilibriumResult | None
     converged: bool
-    reason: str  # "converged" (max |Δχ| < tol), "max-steps", "equilibrium-failed" (after MAX_RETREATS retreats)
+    reason: str  # "converged" (max |Δχ| < tol), "max-steps", "equilibrium-failed" (no retreat left: _retreat)
     seconds: float = 0.0
     stats: dict = field(default_factory=dict)
 
@@ -133,10 +133,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
                 reason = "equilibrium-failed"
                 break
             state = retreated
-            if progress:
-                last = state.history[-1]
-                sys.stderr.write(f"step {last['step']}: the updated design has no equilibrium ({result.reason}); "
-                                 f"update redone with move {last['move']:g}\n")
+            last = state.history[-1]
+            reporter(f"step {last['step']}: the updated design has no equilibrium ({result.reason}); "
+                     f"update redone with move {last['move']:g}")
             if checkpoint is not None:
                 save_checkpoint(checkpoint, state, fingerprint)
             continue
@@ -214,8 +213,9 @@ def _step_options(solver_options: dict) -> dict:
     return {"estimate_eigenvalue": False, **solver_options}
 
 
-def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], None]:
-    """One line per step: a self-overwriting line on a terminal, plain lines otherwise."""
+def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | str | None], None]:
+    """One line per step: a self-overwriting line on a terminal, plain lines otherwise; a string
+    is a note on a line of its own (after the live line, which goes on below it)."""
     stream = sys.stderr
     live = enabled and stream.isatty()
 
@@ -225,6 +225,10 @@ def _progress_reporter(enabled: bool, total: int) -> Callable[[dict | None], Non
         if record is None:
             if live:
                 stream.write("\n")
+            return
+        if isinstance(record, str):
+            stream.write(("\n" if live else "") + record + "\n")
+            stream.flush()
             return
         line = (f"step {record['step']:4d}/{total}  U_tot {record['energy']:.6e} kN·mm  "
                 f"reaction {record['reaction']:.4g} kN  change {record['max_change']:.4f}  "

@@ -97,3 +97,11 @@ def test_a_run_resumed_after_a_retreat_matches_an_uninterrupted_one(monkeypatch,
     assert len(part.history) == 2
     assert strip(resumed.history) == strip(whole.history)
     np.testing.assert_array_equal(resumed.chi, whole.chi)
+
+
+def test_a_retreat_is_announced_in_the_progress_lines(monkeypatch, capsys):
+    _failing_designs(monkeypatch, {3})
+    dn.optimize(_scene(), progress=True, max_steps=3)
+    lines = capsys.readouterr().err.splitlines()
+    note = "step 2: the updated design has no equilibrium (max-iterations (fallback failed)); update redone with move 0.05"
+    assert note in lines and lines.index(note) == 2  # after steps 1 and 2, before step 3
