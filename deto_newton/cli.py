@@ -22,7 +22,7 @@ from .plots import plot_force_displacement
 from .potentials import potential_names
 from .run_output import PATH_POINTS, fallback_steps, force_displacement, write_run, write_step_dump
 from .scene import load_case
-from . import study
+from . import study, sweep
 
 
 def describe_equilibrium(result) -> str:
@@ -172,6 +172,27 @@ def _cmd_study_effects(args) -> int:
     return 0
 
 
+def _cmd_sweep(args) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers {args.workers}: must be a positive number of worker processes")
+    tasks = sweep.load_spec(args.spec)
+    out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.spec).stem}"
+    where = "serially" if args.serial else (f"on the Dask scheduler {args.scheduler}" if args.scheduler
+                                            else f"on a local Dask cluster of {args.workers or 2} workers")
+    print(f"deto: sweep {args.spec}: {len(tasks)} tasks, {where}, output {out}", flush=True)
+    records = sweep.run_sweep(tasks, out, serial=args.serial, scheduler=args.scheduler, workers=args.workers)
+    return _sweep_summary(records, out)
+
+
+def _sweep_summary(records: list[dict], out: Path) -> int:
+    """Print the sweep's last lines (every task that did not finish, with its reason); exit status."""
+    unfinished = [r for r in records if r["status"] != "done"]
+    print(f"deto: {len(records) - len(unfinished)} of {len(records)} tasks done; table in {out / 'sweep.csv'}")
+    for record in unfinished:
+        print(f"deto: {record['name']} {record['status']}: {record.get('error')}")
+    return 1 if unfinished else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="deto", description="Discrete Element Topology Optimisation with sparse Newton.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -216,14 +237,26 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--design", help="design.npz whose chi is the optimised design (default: a short "
                                             "optimisation)")
         p.set_defaults(func=func)
+    swp = sub.add_parser("sweep", help="run the optimisations and evaluations of a sweep file (on Dask)")
+    swp.add_argument("spec", help="sweep file (TOML: [defaults], [[run]], [[evaluate]]; see deto_newton.sweep.tasks)")
+    _add_cluster_options(swp, "runs/sweep-SPEC")
+    swp.set_defaults(func=_cmd_sweep)
     return parser
+
+
+def _add_cluster_options(p, default_out: str) -> None:
+    p.add_argument("--out", help=f"output folder (default {default_out}); a rerun skips finished tasks")
+    p.add_argument("--serial", action="store_true", help="run the tasks one after another in this process")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (its workers must see --out)")
+    p.add_argument("--workers", type=int, metavar="N", help="workers of the local Dask cluster (default 2)")
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (SceneError, CommandError, OptimalityCriteriaError, FileNotFoundError, ValueError) as exc:
+    except (SceneError, CommandError, OptimalityCriteriaError, FileNotFoundError, ValueError,
+            sweep.DaskUnavailable) as exc:
         print(f"deto: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Idempotent set-up for deto-newton on Debian (run as root or with sudo available).
 # Installs, only when missing: SuiteSparse headers and OpenBLAS (apt-get), a virtual
-# environment in .venv, and this package in editable mode with its test extra.
+# environment in .venv, and this package in editable mode with its test and sweep extras.
 # Usage: scripts/setup.sh            (set-up only)
 set -euo pipefail
 repo="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -26,10 +26,10 @@ fi
 
 stamp="$venv/.deto-installed"
 if [ ! -f "$stamp" ] || [ "$repo/pyproject.toml" -nt "$stamp" ]; then
-    echo "setup: installing deto-newton (editable, with test extra)"
+    echo "setup: installing deto-newton (editable, with test and sweep extras)"
     log="$venv/pip-install.log"
     if ! { "$venv/bin/python" -m pip install --upgrade pip &&
-           "$venv/bin/python" -m pip install -e "$repo[test]"; } >"$log" 2>&1; then
+           "$venv/bin/python" -m pip install -e "$repo[test,sweep]"; } >"$log" 2>&1; then
         tail -n 40 "$log" >&2
         echo "setup: pip install failed; full log in $log" >&2
         exit 1
