@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+import time
 from pathlib import Path
 
 
@@ -22,7 +23,7 @@ from .plots import plot_force_displacement
 from .potentials import potential_names
 from .run_output import PATH_POINTS, fallback_steps, force_displacement, write_run, write_step_dump
 from .scene import load_case
-from . import study, sweep
+from . import paper, study, sweep
 
 
 def describe_equilibrium(result) -> str:
@@ -184,6 +185,30 @@ def _cmd_sweep(args) -> int:
     return _sweep_summary(records, out)
 
 
+def _cmd_paper(args) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers {args.workers}: must be a positive number of worker processes")
+    if args.max_steps is not None and args.max_steps < 1:
+        raise CommandError(f"--max-steps {args.max_steps}: must be a positive number of steps")
+    plan = paper.PLANS["quick" if args.quick else "full"]
+    if args.max_steps is not None:
+        plan = plan.capped(args.max_steps)
+    tasks = paper.paper_tasks(plan)
+    out = Path(args.out) if args.out else Path("runs") / f"paper-{plan.name}"
+    command = shlex.join(["deto", "paper", "--out", str(out)] + (["--quick"] if args.quick else [])
+                         + (["--max-steps", str(args.max_steps)] if args.max_steps else []))
+    print(f"deto: the paper's Section 3 ({plan.name} plan): {len(tasks)} tasks, output {out}", flush=True)
+    started = time.perf_counter()
+    if args.report_only:
+        records = sweep.finished_records(tasks, out)
+    else:
+        records = sweep.run_sweep(tasks, out, serial=args.serial, scheduler=args.scheduler, workers=args.workers)
+    report = paper.write_report(out, plan, tasks, records, command, time.perf_counter() - started,
+                                timed=not args.report_only)
+    print(f"deto: report in {report}")
+    return _sweep_summary(records, out)
+
+
 def _sweep_summary(records: list[dict], out: Path) -> int:
     """Print the sweep's last lines (every task that did not finish, with its reason); exit status."""
     unfinished = [r for r in records if r["status"] != "done"]
@@ -241,6 +266,15 @@ def build_parser() -> argparse.ArgumentParser:
     swp.add_argument("spec", help="sweep file (TOML: [defaults], [[run]], [[evaluate]]; see deto_newton.sweep.tasks)")
     _add_cluster_options(swp, "runs/sweep-SPEC")
     swp.set_defaults(func=_cmd_sweep)
+
+    pap = sub.add_parser("paper", help="every optimisation and cross-evaluation of the paper's Section 3, "
+                                       "with a report beside the paper's numbers")
+    pap.add_argument("--quick", action="store_true", help="small lattices and few OC steps (a few minutes)")
+    pap.add_argument("--max-steps", type=int, metavar="N", help="cap every optimisation at N OC steps")
+    pap.add_argument("--report-only", action="store_true",
+                     help="write the report from the tasks finished in --out, running nothing")
+    _add_cluster_options(pap, "runs/paper-PLAN")
+    pap.set_defaults(func=_cmd_paper)
     return parser
 
 

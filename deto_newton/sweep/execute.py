@@ -64,6 +64,18 @@ def run_sweep(tasks: list[Task], root: str | Path, *, serial: bool = False, sche
     return [records[t.name] for t in tasks]
 
 
+def finished_records(tasks: list[Task], root: str | Path) -> list[dict]:
+    """The records of the tasks finished in ``root`` ("not run" for the others), running nothing."""
+    root = Path(root)
+    records = []
+    for task in ordered(list(tasks)):
+        record = finished_record(root, task)
+        records.append(record if record is not None else
+                       {"name": task.name, "kind": task.kind, "status": "not run", "error": "not finished in " + str(root)})
+    order = {t.name: i for i, t in enumerate(tasks)}
+    return sorted(records, key=lambda r: order[r["name"]])
+
+
 def write_table(root: Path, tasks: list[Task], records: dict) -> None:
     """sweep.json (every record, in task order) and sweep.csv (the main columns), atomically."""
     rows = [records.get(t.name, {"name": t.name, "kind": t.kind, "status": "waiting"}) for t in tasks]
@@ -110,7 +122,8 @@ def _run_dask(tasks: list[Task], root: Path, progress: Progress, scheduler: str 
             record = future.result()
             records[names[future.key]] = record
             write_table(root, tasks, records)
-            running = sum(len(keys) for keys in client.processing().values())
+            running = min(sum(len(keys) for keys in client.processing().values()),  # assigned ...
+                          sum(client.nthreads().values()))  # ... of which at most one per thread runs
             progress.report(record, _counts(records, len(tasks), running))
         return records
     finally:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import itertools
 import re
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from solvers.registry import solver_names
@@ -58,7 +58,6 @@ class Task:
     max_steps: int | None = None
     solver: str = "newton"
     design: str | None = None
-    labels: dict = field(default_factory=dict, compare=False, hash=False)  # free text for reports
 
     def __post_init__(self):
         if not NAME_PATTERN.match(self.name):

@@ -1,0 +1,80 @@
+"""Every run of the paper's Section 3 as sweep tasks: the optimisations and the
+cross-evaluations "optimised for A, evaluated with B".
+
+- three_support_top (Fig. 4–5): lin and weak, each as the base case (the quasi-static path),
+  without the filter, and with the paper's damped-dynamics ramp (FIRE at Table 2's rate, the
+  paper's own base; DESIGN.md: the quasi-static path is the limit of slower ramps, which is
+  what Fig. 4c's "slower" case approaches); both base designs evaluated with lin and weak (Fig. 5).
+- three_support_settlement (Fig. 7–9) and doubly_fixed_beam (Fig. 11–13): lin, weak, weak_c,
+  weak_t, and every design evaluated with every one of the four (the 4×4 grids of Fig. 9, 13).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ..sweep import Task
+
+TOP, SETTLEMENT, BEAM = "three_support_top", "three_support_settlement", "doubly_fixed_beam"
+TOP_MATERIALS = ("lin", "weak")
+GRID_MATERIALS = ("lin", "weak", "weak_c", "weak_t")
+TOP_VARIANTS = {  # Fig. 4c: variant -> (scene overrides, solver)
+    "base": ((), "newton"),
+    "nofilter": ((("optimization.filter", False),), "newton"),
+    "ramp": ((), "fire"),
+}
+
+
+@dataclass(frozen=True)
+class PaperPlan:
+    """How the paper's runs are sized: ``lattices`` case -> (nelx, nely), None = the case's own;
+    ``max_steps``: OC step cap (None: the case's ``max_steps``)."""
+
+    name: str
+    lattices: dict
+    max_steps: int | None
+    note: str
+
+    def capped(self, max_steps: int) -> "PaperPlan":
+        """The same plan with every optimisation capped at ``max_steps`` OC steps."""
+        return PaperPlan(f"{self.name}, at most {max_steps} OC steps", self.lattices, max_steps,
+                         f"{self.note}; every optimisation capped at {max_steps} OC steps")
+
+    def overrides(self, case: str) -> tuple:
+        size = self.lattices.get(case)
+        return () if size is None else (("nelx", size[0]), ("nely", size[1]))
+
+
+PLANS = {
+    "full": PaperPlan("full", {}, None, "the cases at their own size (DESIGN.md), OC runs to convergence or "
+                                        "max_steps = 200"),
+    "quick": PaperPlan("quick", {TOP: (30, 10), SETTLEMENT: (30, 10), BEAM: (30, 11)}, 8,
+                       "lattices of 30 × 10 (beam 30 × 11) and 8 OC steps: the machinery and the qualitative "
+                       "comparisons, not the paper's numbers"),
+}
+
+
+def run_name(case: str, material: str, variant: str = "base") -> str:
+    return f"{case}-{material}" + ("" if variant == "base" else f"-{variant}")
+
+
+def evaluation_name(case: str, design_material: str, material: str) -> str:
+    return f"{case}-{design_material}--as-{material}"
+
+
+def paper_tasks(plan: PaperPlan) -> list[Task]:
+    """The optimisations first, then the cross-evaluations."""
+    runs, evaluations = [], []
+    for case, materials, variants in ((TOP, TOP_MATERIALS, TOP_VARIANTS),
+                                      (SETTLEMENT, GRID_MATERIALS, {"base": TOP_VARIANTS["base"]}),
+                                      (BEAM, GRID_MATERIALS, {"base": TOP_VARIANTS["base"]})):
+        size = plan.overrides(case)
+        for material in materials:
+            for variant, (overrides, solver) in variants.items():
+                runs.append(Task(name=run_name(case, material, variant), kind="optimize", case=case,
+                                 material=material, overrides=size + overrides, max_steps=plan.max_steps,
+                                 solver=solver))
+        for design in materials:
+            for material in materials:
+                evaluations.append(Task(name=evaluation_name(case, design, material), kind="evaluate", case=case,
+                                        material=material, overrides=size, design=run_name(case, design)))
+    return runs + evaluations

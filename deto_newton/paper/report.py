@@ -1,0 +1,155 @@
+"""``DIR/report/``: report.md beside the paper's numbers, its figures and tables, from a
+finished paper sweep (a task that did not finish shows as such; nothing is left out silently)."""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..output import atomic_write, write_history_csv
+from ..plots import plot_force_displacement
+from .findings import Results, all_findings
+from .metrics import Curve, central_share, load_curve, load_run, mirror_asymmetry, scene_of, solid_peak_stress
+from .plan import BEAM, GRID_MATERIALS, SETTLEMENT, TOP, TOP_MATERIALS, TOP_VARIANTS, PaperPlan
+
+CASES = ((TOP, TOP_MATERIALS, "Sec. 3.1, Fig. 3–5"), (SETTLEMENT, GRID_MATERIALS, "Sec. 3.2, Fig. 6–9"),
+         (BEAM, GRID_MATERIALS, "Sec. 3.3, Fig. 10–13"))
+PAPER_VALUES = {  # (case, design, material, quantity) -> the paper's number (Sec. 3.1, Fig. 5; Sec. 3.2, Fig. 9)
+    (TOP, "lin", "lin", "stiffness_kN_per_mm"): 53.5,
+    (TOP, "weak", "lin", "stiffness_kN_per_mm"): 47.75,
+    (TOP, "weak", "weak", "peak_kN"): 7.83,
+    (TOP, "lin", "weak", "peak_kN"): 6.12,
+    (TOP, "weak", "weak", "energy_kN_mm"): 2.34,
+    (TOP, "lin", "weak", "energy_kN_mm"): 2.11,
+    (SETTLEMENT, "weak_t", "weak_t", "peak_kN"): 5.0,
+    (SETTLEMENT, "weak_t", "weak", "peak_kN"): 1.0,
+}
+QUANTITIES = (("stiffness_kN_per_mm", "initial stiffness (kN/mm)"), ("peak_kN", "peak force (kN)"),
+              ("energy_kN_mm", "energy at the imposed displacement (kN·mm)"))
+
+
+def collect(root: Path, tasks, records) -> Results:
+    """The finished runs and curves of a paper sweep."""
+    by_name = {t.name: t for t in tasks}
+    runs, curves, scenes = {}, {}, {}
+    for task, record in zip(tasks, records):
+        scenes.setdefault(task.case, scene_of(task))
+        if task.kind == "optimize":
+            variant = task.name.removeprefix(f"{task.case}-{task.material}").lstrip("-") or "base"
+            run = load_run(root, task, record, variant)
+            if run is not None:
+                runs[task.name] = run
+        else:
+            design_material = by_name[task.design].material
+            curve = load_curve(root, task, record, design_material)
+            if curve is not None:
+                curves[(task.case, design_material, task.material)] = curve
+    return Results(runs, curves, scenes)
+
+
+def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seconds: float,
+                 timed: bool = True) -> Path:
+    """Write ``root/report/`` and return the path of report.md (``timed``: ``seconds`` is the
+    sweep's wall time; otherwise the report was written from finished tasks, and says so)."""
+    out = root / "report"
+    (out / "designs").mkdir(parents=True, exist_ok=True)
+    results = collect(root, tasks, records)
+    findings = all_findings(results)
+    lines = [f"# The paper's Section 3, reproduced with deto-newton ({plan.name} plan)", "",
+             (f"Made by `{command}` in {seconds / 60:.1f} min (wall, this machine)." if timed else
+              f"Written from the finished tasks by `{command} --report-only`; each task's time is in the tables.")
+             + f" Plan: {plan.note}.",
+             "Every equilibrium is the end of the quasi-static path (DESIGN.md), certified stable unless a table says "
+             "otherwise; the paper's figures came from damped dynamics at a finite ramp rate.", ""]
+    lines += _task_status(tasks, records)
+    lines += ["## Findings", "", "| paper | claim | verdict | evidence |", "|---|---|---|---|"]
+    lines += [f"| {f.source} | {f.claim} | **{f.verdict}** | {f.evidence} |" for f in findings]
+    counts = {v: sum(f.verdict == v for f in findings) for v in ("reproduced", "not reproduced", "cannot tell")}
+    lines += ["", "Tally: " + ", ".join(f"{n} {v}" for v, n in counts.items()) + ". Rules: "
+              "deto_newton/paper/findings.py (fixed before the runs, never tuned to agree).", ""]
+    for case, materials, where in CASES:
+        lines += _case_section(out, results, case, materials, where)
+    text = "\n".join(lines) + "\n"
+    write_history_csv(out / "findings.csv", [f.__dict__ for f in findings])
+    return atomic_write(out / "report.md", lambda f: f.write(text))
+
+
+def _task_status(tasks, records) -> list[str]:
+    unfinished = [(t, r) for t, r in zip(tasks, records) if r.get("status") != "done"]
+    lines = [f"{len(tasks) - len(unfinished)} of {len(tasks)} tasks finished."]
+    lines += [f"- **{t.name}: {r['status']}**: {r.get('error')}" for t, r in unfinished]
+    return lines + [""]
+
+
+def _case_section(out: Path, results: Results, case: str, materials, where: str) -> list[str]:
+    scene = results.scenes[case]
+    lines = [f"## {case} ({where})", "",
+             f"{scene.lattice.nelx} × {scene.lattice.nely} lattice ({scene.n_particles} particles), "
+             f"f = {scene.optimization.f}.", "",
+             "| run | OC steps | ended | U_tot (kN·mm) | reaction (kN) | stable | snaps on the final path "
+             "| mass above the centre support | mirror asymmetry mean abs(Δχ) | solid peak von Mises (MPa) | time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    histories = []
+    for run in (r for r in results.runs.values() if r.case == case):
+        rec = run.record
+        lines.append(f"| {run.name} | {rec['steps']} | {rec['reason']} | {rec['energy_kN_mm']:.5g} | "
+                     f"{rec['reaction_kN']:.4g} | {rec['stable']} | {rec['snaps']} | "
+                     f"{central_share(scene, run.chi):.1%} | {mirror_asymmetry(scene, run.chi):.3f} | "
+                     f"{solid_peak_stress(run) * 1e3:.0f} | {rec['seconds']:.0f} |")
+        histories.append((run.name, [h["step"] for h in run.history], [h["energy"] for h in run.history]))
+        shutil.copyfile(run.folder / "design.png", out / "designs" / f"{run.name}.png")
+    lines.append("")
+    if histories:
+        plot_force_displacement(out / f"{case}-history.png", histories, title=f"{case}: U_tot during the optimisation",
+                                xlabel="optimisation step", ylabel="U_tot (kN·mm)")
+        lines += [f"![U_tot histories]({case}-history.png)", ""]
+    lines += [" ".join(f"![{name}](designs/{name}.png)" for name in
+                       (r.name for r in results.runs.values() if r.case == case and r.variant == "base")), ""]
+    lines += _grid_tables(out, results, case, materials)
+    return lines
+
+
+def _grid_tables(out: Path, results: Results, case: str, materials) -> list[str]:
+    lines = []
+    rows = []
+    for design in materials:
+        curves = [c for m in materials if (c := results.curve(case, design, m)) is not None]
+        if curves:
+            plot_force_displacement(out / f"{case}-{design}-design.png",
+                                    [(f"with {c.material}" + ("" if c.complete else " (incomplete)"),
+                                      c.displacement_mm, c.reaction_kN) for c in curves],
+                                    title=f"{case}: the design optimised for {design}")
+            lines.append(f"![{design} design]({case}-{design}-design.png)")
+        for c in curves:
+            rows.append({"case": case, "design_optimised_for": design, "material": c.material,
+                         "stiffness_kN_per_mm": c.stiffness_kN_per_mm, "peak_kN": c.peak_kN,
+                         "energy_kN_mm": c.energy_kN_mm, "complete": c.complete, "note": c.note})
+    lines.append("")
+    if rows:
+        write_history_csv(out / f"{case}-grid.csv", rows)
+    for quantity, title in QUANTITIES:
+        lines += [f"**{title}**: rows the design (optimised for), columns the material it is evaluated with; "
+                  "in brackets the change against the design optimised for that material; *paper* where it gives "
+                  "the number.", "", "| design \\ material | " + " | ".join(materials) + " |",
+                  "|---|" + "---|" * len(materials)]
+        for design in materials:
+            cells = [_cell(results, case, design, m, quantity) for m in materials]
+            lines.append(f"| {design} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def _cell(results: Results, case, design, material, quantity) -> str:
+    curve: Curve | None = results.curve(case, design, material)
+    if curve is None:
+        return "not run"
+    value = getattr(curve, quantity)
+    text = f"{value:.4g}"
+    best = results.curve(case, material, material)
+    if best is not None and design != material and np.isfinite(value):
+        text += f" ({value / getattr(best, quantity) - 1:+.1%})"
+    paper = PAPER_VALUES.get((case, design, material, quantity))
+    if paper is not None:
+        text += f"; *paper {paper:g}*"
+    return text + ("" if curve.complete else f" (incomplete: {curve.note})")
