@@ -108,7 +108,8 @@ def _run_dask(tasks: list[Task], root: Path, progress: Progress, scheduler: str 
     if scheduler:
         cluster, client = None, Client(scheduler)
     else:
-        cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = LocalCluster(n_workers=workers or 2, threads_per_worker=1, processes=True,
+                               dashboard_address=":0")  # any free port: never clashes with another cluster
         client = Client(cluster)
     try:
         futures, names, token = {}, {}, uuid.uuid4().hex[:8]  # keys unique on a shared scheduler

@@ -1,0 +1,111 @@
+"""`deto paper`: the plan, the findings' rules, and the quick plan against its stored results.
+
+The quick plan runs once (on a local Dask cluster, as the command does by default) and is
+compared with ``tests/data/paper_quick.npz`` (regeneration: tests/paper_reference.py); the top
+case's tasks are then run serially and must agree bit for bit.
+"""
+import numpy as np
+import pytest
+
+from deto_newton.cli import main
+from deto_newton.paper import PLANS, paper_tasks
+from deto_newton.paper.findings import Results, grid_findings, top_findings
+from deto_newton.paper.metrics import Curve
+from deto_newton.paper.plan import GRID_MATERIALS, SETTLEMENT, TOP
+from deto_newton.sweep import run_sweep
+from paper_reference import STORED, snapshot
+
+DESIGN_ATOL = 1e-6  # χ
+VALUE_RTOL = 1e-8  # U_tot, reaction
+CURVE_RTOL = 1e-6  # × the curve's largest |reaction|
+
+
+def test_the_plan_has_every_run_and_cross_evaluation_of_section_3():
+    for plan in PLANS.values():
+        tasks = paper_tasks(plan)
+        runs = [t for t in tasks if t.kind == "optimize"]
+        evaluations = [t for t in tasks if t.kind == "evaluate"]
+        assert len(runs) == 6 + 4 + 4 and len(evaluations) == 4 + 16 + 16
+        top = {t.name: t for t in runs if t.case == TOP}
+        assert dict(top["three_support_top-weak-nofilter"].overrides)["optimization.filter"] is False
+        assert top["three_support_top-weak-ramp"].solver == "fire" and top["three_support_top-weak"].solver == "newton"
+        assert {(t.design, t.material) for t in evaluations if t.case == SETTLEMENT} == {
+            (f"{SETTLEMENT}-{d}", m) for d in GRID_MATERIALS for m in GRID_MATERIALS}
+    assert PLANS["full"].overrides(TOP) == () and PLANS["quick"].capped(3).max_steps == 3
+
+
+def _curve(case, design, material, peak, stiffness=50.0, complete=True):
+    u = np.array([0.0, 0.01, 0.2, 0.4])
+    reaction = np.array([0.0, stiffness * 0.01, peak, 0.9 * peak])
+    return Curve(f"{case}-{design}--as-{material}", case, design, material, u, reaction, peak * 0.3, complete,
+                 "" if complete else "min-increment, load factor 0.5, stable True")
+
+
+def _verdicts(findings, word):
+    return {f.verdict for f in findings if word in f.claim}
+
+
+def test_findings_follow_their_rules_and_say_when_they_cannot_tell():
+    # Fig. 5: the paper's −22 % peak loss; −15 % is within a factor 2, −5 % is not
+    for peak_lin_design, verdict in ((7.83 * 0.85, "reproduced"), (7.83 * 0.95, "not reproduced")):
+        curves = {(TOP, "weak", "weak"): _curve(TOP, "weak", "weak", 7.83),
+                  (TOP, "lin", "weak"): _curve(TOP, "lin", "weak", peak_lin_design)}
+        assert _verdicts(top_findings(Results({}, curves, {})), "peak force") == {verdict}
+    curves[(TOP, "lin", "weak")] = _curve(TOP, "lin", "weak", 6.0, complete=False)
+    found = [f for f in top_findings(Results({}, curves, {})) if "peak force" in f.claim]
+    assert found[0].verdict == "cannot tell" and "load factor 0.5" in found[0].evidence
+    # the grid: the design optimised for each material is the strongest with it
+    peaks = {(d, m): (3.0 if d == m else 2.0) for d in GRID_MATERIALS for m in GRID_MATERIALS}
+    grid = {(SETTLEMENT, d, m): _curve(SETTLEMENT, d, m, p) for (d, m), p in peaks.items()}
+    assert _verdicts(grid_findings(Results({}, grid, {}), SETTLEMENT), "is the strongest") == {"reproduced"}
+    grid[(SETTLEMENT, "lin", "weak")] = _curve(SETTLEMENT, "lin", "weak", 3.5)
+    assert _verdicts(grid_findings(Results({}, grid, {}), SETTLEMENT), "is the strongest") == {"not reproduced"}
+    del grid[(SETTLEMENT, "weak", "weak")]
+    assert _verdicts(grid_findings(Results({}, grid, {}), SETTLEMENT), "is the strongest") == {"cannot tell"}
+
+
+@pytest.fixture(scope="module")
+def quick_paper(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper")
+    assert main(["paper", "--quick", "--out", str(out)]) == 0
+    return out
+
+
+def test_quick_paper_matches_its_stored_results(quick_paper):
+    ours = snapshot(quick_paper)
+    with np.load(STORED) as stored:
+        assert sorted(stored.files) == sorted(ours)
+        for key in stored.files:
+            expected, got = stored[key], ours[key]
+            if key.endswith("/chi"):
+                assert np.max(np.abs(got - expected)) <= DESIGN_ATOL, key
+            elif key.endswith("/curve"):
+                assert got.shape == expected.shape, key
+                assert np.max(np.abs(got - expected)) <= CURVE_RTOL * np.max(np.abs(expected[1])), key
+            else:
+                np.testing.assert_allclose(got, expected, rtol=VALUE_RTOL, err_msg=key)
+
+
+def test_quick_paper_report_states_every_finding_and_case(quick_paper):
+    report = (quick_paper / "report" / "report.md").read_text()
+    assert "50 of 50 tasks finished" in report
+    for section in ("## Findings", "## three_support_top", "## three_support_settlement", "## doubly_fixed_beam"):
+        assert section in report
+    assert "*paper 53.5*" in report and "*paper 7.83*" in report
+    rows = [line for line in report.splitlines() if line.startswith("| Sec.")]
+    assert len(rows) == 21 and all(any(v in row for v in ("**reproduced**", "**not reproduced**",
+                                                          "**cannot tell**")) for row in rows)
+    for name in ("three_support_top-history.png", "doubly_fixed_beam-weak_t-design.png",
+                 "designs/three_support_settlement-weak_c.png", "findings.csv", "three_support_top-grid.csv"):
+        assert (quick_paper / "report" / name).is_file(), name
+
+
+def test_quick_paper_tasks_run_serially_give_the_same_results(quick_paper, tmp_path):
+    tasks = [t for t in paper_tasks(PLANS["quick"]) if t.case == TOP and t.solver == "newton"]
+    run_sweep(tasks, tmp_path, serial=True, log=None)
+    for task in tasks:
+        if task.kind == "evaluate":
+            assert (tmp_path / task.name / "curve.csv").read_text() == (quick_paper / task.name / "curve.csv").read_text()
+            continue
+        with np.load(tmp_path / task.name / "design.npz") as a, np.load(quick_paper / task.name / "design.npz") as b:
+            assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files), task.name
