@@ -24,6 +24,8 @@ from .thermo import thermo_columns
 
 
 MAX_RETREATS = 3  # an OC update whose design has no equilibrium is redone with half the move, at most this often
+OSCILLATION_COSINE = -0.5  # an update at its move limit this opposed to the last one (cosine of the Δχ): oscillation
+MIN_ALPHA_FRACTION = 1 / 16  # the damping exponent is not halved below this fraction of optimization.alpha
 
 
 class OptimizationStep(dict):
@@ -99,6 +101,11 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     design with half the move limit (:func:`_retreat`), at most MAX_RETREATS times in a row;
     the move limit then doubles back after each step, up to ``optimization.move``. The
     history's ``move`` column is the limit each update used, ``retreats`` how often it was halved.
+
+    An update that reaches its move limit pointing back against the last one (:func:`_reverses`)
+    is redone with half the damping exponent α (down to MIN_ALPHA_FRACTION × ``optimization.alpha``),
+    which stays halved while the design oscillates and doubles back after each step that does not
+    (history columns ``alpha``, ``oscillating``). A run that never oscillates is plain OC.
     """
     opt = scene.optimization
     spec = solver_spec(solver)
@@ -143,10 +150,15 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         s = sensitivities(state.chi, lattice.bonds, unit_energies, opt.p)
         s_hat = design_filter(state.chi, s) if design_filter is not None else s
         move = _next_move(state.history, opt.move)
-        new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=opt.alpha, move=move, chi_min=opt.chi_min)
+        alpha = _next_alpha(state.history, opt.alpha)
+        new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
+        oscillating = _reverses(new_chi - state.chi, state, move)
+        if oscillating and 0.5 * alpha >= MIN_ALPHA_FRACTION * opt.alpha:
+            alpha *= 0.5
+            new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
         change = float(np.max(np.abs(new_chi - state.chi)))
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
-        record.update(move=move, retreats=0)
+        record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
                                   history=state.history + [record], path_states=result.stats.get("path_states"),
                                   analysed_chi=analysed_chi, s_hat=s_hat)
@@ -176,6 +188,31 @@ def _next_move(history: list[dict], full_move: float) -> float:
     """The move limit of the next update: twice the last one's (after a retreat), at most ``full_move``."""
     last = history[-1].get("move") if history else None
     return full_move if last is None else min(full_move, 2.0 * float(last))
+
+
+def _next_alpha(history: list[dict], full_alpha: float) -> float:
+    """The damping exponent of the next update: the last one's while the design oscillates,
+    otherwise twice the last one's, at most ``full_alpha``."""
+    last = history[-1] if history else {}
+    if last.get("alpha") is None:
+        return full_alpha
+    return float(last["alpha"]) if last.get("oscillating") else min(full_alpha, 2.0 * float(last["alpha"]))
+
+
+def _reverses(change: np.ndarray, state: OptimizationState, move: float) -> bool:
+    """Does the update ``change`` (Δχ at move limit ``move``) oscillate: does it reach its move
+    limit while pointing back against the last update (cosine below OSCILLATION_COSINE)?
+
+    The OC update can 2-cycle at the move limit for ever (the 20 × 7 cantilever, lin: U
+    alternating between 0.0094083 and 0.0094761 kN·mm from step ~30 to 200). Linearised about
+    its fixed point the update multiplies a perturbation by 1 + α·J; a cycle means 1 + α·J < −1.
+    Halving the move limit only shrinks the cycle to the limit (measured: it went on at 0.0125);
+    halving α while the design oscillates, and doubling it back after, damps it (tests/test_oscillation.py)."""
+    if state.analysed_chi is None or np.max(np.abs(change)) < 0.999 * move:
+        return False
+    previous = state.chi - state.analysed_chi
+    norms = float(np.linalg.norm(change) * np.linalg.norm(previous))
+    return norms > 0 and float(np.dot(change, previous)) / norms < OSCILLATION_COSINE
 
 
 def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds: float) -> OptimizationState | None:
