@@ -25,7 +25,7 @@ def test_the_plan_has_every_run_and_cross_evaluation_of_section_3():
         tasks = paper_tasks(plan)
         runs = [t for t in tasks if t.kind == "optimize"]
         evaluations = [t for t in tasks if t.kind == "evaluate"]
-        assert len(runs) == 6 + 4 + 4 and len(evaluations) == 4 + 16 + 16
+        assert len(runs) == 6 + 4 + 4 and len(evaluations) == 4 + 16 + 16 + 3 * 3 * 2  # + the plate widths
         top = {t.name: t for t in runs if t.case == TOP}
         assert dict(top["three_support_top-weak-nofilter"].overrides)["optimization.filter"] is False
         assert top["three_support_top-weak-ramp"].solver == "fire" and top["three_support_top-weak"].solver == "newton"
@@ -88,7 +88,7 @@ def test_quick_paper_matches_its_stored_results(quick_paper):
 
 def test_quick_paper_report_states_every_finding_and_case(quick_paper):
     report = (quick_paper / "report" / "report.md").read_text()
-    assert "50 of 50 tasks finished" in report
+    assert "68 of 68 tasks finished" in report and "## The plate width" in report
     for section in ("## Findings", "## three_support_top", "## three_support_settlement", "## doubly_fixed_beam"):
         assert section in report
     assert "*paper 53.5*" in report and "*paper 7.83*" in report

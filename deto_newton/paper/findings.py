@@ -32,10 +32,11 @@ class Finding:
 
 
 class Results:
-    """A finished paper sweep: runs by name, curves by (case, design material, material), scenes by case."""
+    """A finished paper sweep: runs by name, curves by (case, design material, material), scenes
+    by case, and the plate-width curves by (design material or None, material, width in mm)."""
 
-    def __init__(self, runs: dict, curves: dict, scenes: dict):
-        self.runs, self.curves, self.scenes = runs, curves, scenes
+    def __init__(self, runs: dict, curves: dict, scenes: dict, plate: dict | None = None):
+        self.runs, self.curves, self.scenes, self.plate = runs, curves, scenes, plate or {}
 
     def curve(self, case, design, material) -> Curve | None:
         return self.curves.get((case, design, material))

@@ -17,6 +17,8 @@ from ..sweep import Task
 TOP, SETTLEMENT, BEAM = "three_support_top", "three_support_settlement", "doubly_fixed_beam"
 TOP_MATERIALS = ("lin", "weak")
 GRID_MATERIALS = ("lin", "weak", "weak_c", "weak_t")
+PLATE_WIDTHS_MM = (4.5, 9.0, 18.0)  # three_support_top's plate, DESIGN.md: 9 mm (40 <= x <= 49 of 89 mm)
+DESIGN_SPAN_MM = 89.0  # the span of particle centres at the default 90 × 30 lattice
 TOP_VARIANTS = {  # Fig. 4c: variant -> (scene overrides, solver)
     "base": ((), "newton"),
     "nofilter": ((("optimization.filter", False),), "newton"),
@@ -61,8 +63,29 @@ def evaluation_name(case: str, design_material: str, material: str) -> str:
     return f"{case}-{design_material}--as-{material}"
 
 
+def plate_overrides(width_mm: float) -> tuple:
+    """three_support_top's plate (the top-row particles pushed down and held in x) ``width_mm``
+    wide at the default lattice, centred, as fractions of the span (so it scales with nelx)."""
+    half = 0.5 * width_mm / DESIGN_SPAN_MM
+    region = [0.5 - half, 0.5 + half]
+    return (("support.4.region.x", region), ("imposed.1.region.x", region))
+
+
+def plate_name(design_material: str | None, material: str, width_mm: float) -> str:
+    return f"{TOP}-{design_material or 'uniform'}--as-{material}-plate={width_mm:g}mm"
+
+
+def geometry_tasks(plan: PaperPlan) -> list[Task]:
+    """The plate width the paper's text leaves open: the uniform design and the lin and weak
+    base designs evaluated with lin and weak at each of PLATE_WIDTHS_MM."""
+    size = plan.overrides(TOP)
+    return [Task(name=plate_name(design, material, width), kind="evaluate", case=TOP, material=material,
+                 overrides=size + plate_overrides(width), design=design and run_name(TOP, design))
+            for width in PLATE_WIDTHS_MM for design in (None, *TOP_MATERIALS) for material in TOP_MATERIALS]
+
+
 def paper_tasks(plan: PaperPlan) -> list[Task]:
-    """The optimisations first, then the cross-evaluations."""
+    """The optimisations first, then the cross-evaluations, then the plate-width sweep."""
     runs, evaluations = [], []
     for case, materials, variants in ((TOP, TOP_MATERIALS, TOP_VARIANTS),
                                       (SETTLEMENT, GRID_MATERIALS, {"base": TOP_VARIANTS["base"]}),
@@ -77,4 +100,4 @@ def paper_tasks(plan: PaperPlan) -> list[Task]:
             for material in materials:
                 evaluations.append(Task(name=evaluation_name(case, design, material), kind="evaluate", case=case,
                                         material=material, overrides=size, design=run_name(case, design)))
-    return runs + evaluations
+    return runs + evaluations + geometry_tasks(plan)

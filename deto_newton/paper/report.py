@@ -11,7 +11,8 @@ from ..output import atomic_write, write_history_csv
 from ..plots import plot_force_displacement
 from .findings import Results, all_findings
 from .metrics import Curve, central_share, load_curve, load_run, mirror_asymmetry, scene_of, solid_peak_stress
-from .plan import BEAM, GRID_MATERIALS, SETTLEMENT, TOP, TOP_MATERIALS, TOP_VARIANTS, PaperPlan
+from .plan import (BEAM, GRID_MATERIALS, PLATE_WIDTHS_MM, SETTLEMENT, TOP, TOP_MATERIALS, PaperPlan,
+                   plate_name)
 
 CASES = ((TOP, TOP_MATERIALS, "Sec. 3.1, Fig. 3–5"), (SETTLEMENT, GRID_MATERIALS, "Sec. 3.2, Fig. 6–9"),
          (BEAM, GRID_MATERIALS, "Sec. 3.3, Fig. 10–13"))
@@ -32,10 +33,17 @@ QUANTITIES = (("stiffness_kN_per_mm", "initial stiffness (kN/mm)"), ("peak_kN", 
 def collect(root: Path, tasks, records) -> Results:
     """The finished runs and curves of a paper sweep."""
     by_name = {t.name: t for t in tasks}
-    runs, curves, scenes = {}, {}, {}
+    plate_keys = {plate_name(d, m, w): (d, m, w) for w in PLATE_WIDTHS_MM for d in (None, *TOP_MATERIALS)
+                  for m in TOP_MATERIALS}
+    runs, curves, scenes, plate = {}, {}, {}, {}
     for task, record in zip(tasks, records):
         scenes.setdefault(task.case, scene_of(task))
-        if task.kind == "optimize":
+        if task.name in plate_keys:
+            design, material, width = plate_keys[task.name]
+            curve = load_curve(root, task, record, design or "uniform")
+            if curve is not None:
+                plate[(design, material, width)] = curve
+        elif task.kind == "optimize":
             variant = task.name.removeprefix(f"{task.case}-{task.material}").lstrip("-") or "base"
             run = load_run(root, task, record, variant)
             if run is not None:
@@ -45,7 +53,7 @@ def collect(root: Path, tasks, records) -> Results:
             curve = load_curve(root, task, record, design_material)
             if curve is not None:
                 curves[(task.case, design_material, task.material)] = curve
-    return Results(runs, curves, scenes)
+    return Results(runs, curves, scenes, plate)
 
 
 def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seconds: float,
@@ -70,9 +78,35 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
               "deto_newton/paper/findings.py (fixed before the runs, never tuned to agree).", ""]
     for case, materials, where in CASES:
         lines += _case_section(out, results, case, materials, where)
+    lines += _plate_section(results)
     text = "\n".join(lines) + "\n"
     write_history_csv(out / "findings.csv", [f.__dict__ for f in findings])
     return atomic_write(out / "report.md", lambda f: f.write(text))
+
+
+def _plate_section(results: Results) -> list[str]:
+    """How the quantities the paper reports move with three_support_top's plate width."""
+    lines = ["## The plate width the paper's text leaves open (three_support_top)", "",
+             "DESIGN.md fixes the plate at the top-row particles with 40 ≤ x ≤ 49 mm (9 mm of the 89 mm span); "
+             "the paper's figures are lost and its text gives no width. The case file keeps DESIGN.md's plate, "
+             "written as fractions of the span so that it scales with the lattice; nothing here changes it. "
+             "Each design is evaluated from rest on the quasi-static path with the plate as wide as the first "
+             "column says (the base designs were optimised with the 9 mm plate).", "",
+             "| plate width (mm) | uniform: lin stiffness (kN/mm) | uniform: weak peak (kN) | lin design: lin "
+             "stiffness | lin design: weak peak | weak design: lin stiffness | weak design: weak peak | weak "
+             "design: weak energy (kN·mm) |", "|---|---|---|---|---|---|---|---|"]
+    columns = ((None, "lin", "stiffness_kN_per_mm"), (None, "weak", "peak_kN"), ("lin", "lin", "stiffness_kN_per_mm"),
+               ("lin", "weak", "peak_kN"), ("weak", "lin", "stiffness_kN_per_mm"), ("weak", "weak", "peak_kN"),
+               ("weak", "weak", "energy_kN_mm"))
+    for width in PLATE_WIDTHS_MM:
+        cells = []
+        for design, material, quantity in columns:
+            curve = results.plate.get((design, material, width))
+            cells.append("not run" if curve is None else
+                         f"{getattr(curve, quantity):.4g}" + ("" if curve.complete else " (incomplete)"))
+        lines.append(f"| {width:g} | " + " | ".join(cells) + " |")
+    lines += ["| paper (Fig. 5) | | | 53.5 | 6.12 | 47.75 | 7.83 | 2.34 |", ""]
+    return lines
 
 
 def _task_status(tasks, records) -> list[str]:

@@ -110,9 +110,9 @@ def _optimize(task: Task, folder: Path) -> dict:
 
 
 def _evaluate(task: Task, root: Path, folder: Path) -> dict:
-    design = read_design_npz(root / task.design / "design.npz")
     scene = load_case(task.case, **task.scene_overrides())
-    result = analyze(scene, chi=design["chi"], solver=task.solver, trace_path=True)
+    chi = scene.initial_design() if task.design is None else read_design_npz(root / task.design / "design.npz")["chi"]
+    result = analyze(scene, chi=chi, solver=task.solver, trace_path=True)
     displacement_mm, reaction_kN = force_displacement(result)
     _, von_mises = design_stresses(scene, result)
     load_factor = float(result.stats.get("load_factor", 1.0 if result.converged else 0.0))
@@ -127,8 +127,9 @@ def _evaluate(task: Task, root: Path, folder: Path) -> dict:
     rows = "".join(f"{d:.12g},{r:.12g}\n" for d, r in zip(displacement_mm, reaction_kN))
     atomic_write(folder / CURVE_FILE, lambda f: f.write("displacement_mm,reaction_kN\n" + rows))
     radius = 0.5 * scene.lattice.diameter_mm
-    plot_design(folder / "design.png", result.positions, radius, design["chi"], von_mises,
-                title=f"{task.design} evaluated with {scene.material.potential}")
+    source = task.design or "initial design"
+    plot_design(folder / "design.png", result.positions, radius, chi, von_mises,
+                title=f"{source} evaluated with {scene.material.potential}")
     plot_force_displacement(folder / "force_displacement.png",
-                            [(f"{task.design}, {scene.material.potential}", displacement_mm, reaction_kN)])
+                            [(f"{source}, {scene.material.potential}", displacement_mm, reaction_kN)])
     return record

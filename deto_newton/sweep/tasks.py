@@ -2,8 +2,9 @@
 
 A task is one independent run with a folder of its own: an **optimisation** (``deto run``
 of a case with a material and scene overrides) or an **evaluation** (a finished
-optimisation's design analysed with a material, its force–displacement curve traced on
-the quasi-static path). An evaluation depends on the optimisation whose design it reads.
+optimisation's design, or the scene's initial design, analysed with a material, its
+force–displacement curve traced on the quasi-static path). An evaluation depends on the
+optimisation whose design it reads.
 
 Sweep file (``deto sweep SPEC.toml``)::
 
@@ -48,7 +49,8 @@ class SweepSpecError(ValueError):
 @dataclass(frozen=True)
 class Task:
     """One run of a sweep. ``overrides``: scene overrides as (dotted key, value) pairs, in order;
-    ``design``: for an evaluation, the name of the optimisation whose design.npz it analyses."""
+    ``design``: for an evaluation, the name of the optimisation whose design.npz it analyses
+    (None: the scene's initial design, χ = f everywhere)."""
 
     name: str
     kind: str
@@ -64,8 +66,6 @@ class Task:
             raise SweepSpecError(f"task name {self.name!r} is not a folder name: use letters, digits and ._=+-")
         if self.kind not in KINDS:
             raise SweepSpecError(f"task {self.name}: kind {self.kind!r} is unknown; allowed: {', '.join(KINDS)}")
-        if self.kind == "evaluate" and not self.design:
-            raise SweepSpecError(f"task {self.name}: an evaluation needs the name of the run whose design it reads")
 
     @property
     def depends(self) -> tuple[str, ...]:
