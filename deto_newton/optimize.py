@@ -117,6 +117,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     design_filter = SensitivityFilter.from_lattice(lattice, opt.r_min, opt.beta) if opt.filter else None
     fingerprint = _fingerprint(scene, spec.name, solver_options)
     checkpoint = Path(checkpoint) if checkpoint is not None else None
+    if checkpoint is not None:
+        checkpoint.parent.mkdir(parents=True, exist_ok=True)  # a new run folder, as deto run makes one
     reporter = _progress_reporter(progress, steps_cap)
 
     if resume and checkpoint is not None and checkpoint.exists():

@@ -81,6 +81,12 @@ def test_resume_refuses_a_checkpoint_of_another_scene(tmp_path):
         dn.optimize(_small_cantilever(f=0.5), progress=False, max_steps=2, checkpoint=ckpt, resume=True)
 
 
+def test_a_checkpoint_in_a_new_folder_makes_the_folder(tmp_path):
+    ckpt = tmp_path / "new" / "run" / "checkpoint.npz"
+    dn.optimize(_small_cantilever(), progress=False, max_steps=1, checkpoint=ckpt)
+    assert ckpt.is_file()
+
+
 def test_cli_run_writes_every_output(tmp_path, capsys):
     out = tmp_path / "run"
     code = main(["run", "cantilever", "--set", "lattice.nelx=20", "--set", "lattice.nely=7",
