@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 from .output import atomic_write
 
 DPI = 150
+MIN_DISK_PIXELS = 2.0  # particles drawn smaller than this many pixels across are drawn as an image
 VON_MISES_LABEL = "von Mises stress (kN/mm² = GPa)"
 
 
@@ -37,7 +38,9 @@ def plot_design(path: str | os.PathLike, positions_mm: np.ndarray, radius_mm: fl
     ``cmap`` (0 to ``vmax``, default the largest value) and their opacity is χ,
     so voids are nearly invisible and solid particles opaque, as in the paper's
     figures. Without it they are grey levels of χ (white void, black solid).
-    Positions are drawn as given (deformed or undeformed).
+    Positions are drawn as given (deformed or undeformed). Where a disk would be smaller than
+    MIN_DISK_PIXELS (a 10⁶-particle design), the particles are drawn as an image instead
+    (:func:`particle_image`): the same colours, rendered in about a second instead of many.
     """
     positions_mm = np.asarray(positions_mm, dtype=float)
     if positions_mm.ndim != 2 or positions_mm.shape[1] != 2:
@@ -74,9 +77,15 @@ def plot_design(path: str | os.PathLike, positions_mm: np.ndarray, radius_mm: fl
 
     fig = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")
     ax = fig.add_subplot()
-    disks = EllipseCollection(2 * radius, 2 * radius, np.zeros(n), units="xy", offsets=positions_mm,
-                              offset_transform=ax.transData, facecolors=colours, linewidths=0)
-    ax.add_collection(disks)
+    width_px = 0.85 * width_in * DPI  # the axes' share of the figure, about
+    if 2.0 * float(np.max(radius, initial=0.0)) * width_px / extent[0] < MIN_DISK_PIXELS:
+        # disks smaller than a pixel (10⁵–10⁶ particles): the field as an image, in a fraction of the time
+        shape = (max(1, int(round(width_px * extent[1] / extent[0]))), int(round(width_px)))
+        ax.imshow(particle_image(positions_mm, colours, lo, hi, shape), origin="lower", interpolation="nearest",
+                  extent=(lo[0], hi[0], lo[1], hi[1]))
+    else:
+        ax.add_collection(EllipseCollection(2 * radius, 2 * radius, np.zeros(n), units="xy", offsets=positions_mm,
+                                            offset_transform=ax.transData, facecolors=colours, linewidths=0))
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
@@ -87,6 +96,23 @@ def plot_design(path: str | os.PathLike, positions_mm: np.ndarray, radius_mm: fl
     fig.colorbar(ScalarMappable(norm=norm, cmap=colour_map), ax=ax, label=bar_label,
                  fraction=0.05, pad=0.02, shrink=0.9)
     return _save(fig, path)
+
+
+def particle_image(positions_mm: np.ndarray, colours: np.ndarray, lo, hi, shape: tuple[int, int]) -> np.ndarray:
+    """(rows, columns, 4) RGBA image of particles: each pixel of the box ``lo``–``hi`` (mm) the
+    mean colour of the particles whose centres fall in it, transparent where none does."""
+    rows, columns = shape
+    span = np.maximum(np.asarray(hi, dtype=float) - np.asarray(lo, dtype=float), 1e-300)
+    cell = (np.asarray(positions_mm, dtype=float) - np.asarray(lo, dtype=float)) / span
+    ix = np.clip((cell[:, 0] * columns).astype(int), 0, columns - 1)
+    iy = np.clip((cell[:, 1] * rows).astype(int), 0, rows - 1)
+    pixel = iy * columns + ix
+    count = np.bincount(pixel, minlength=rows * columns)
+    image = np.zeros((rows * columns, 4))
+    for channel in range(4):
+        image[:, channel] = np.bincount(pixel, weights=colours[:, channel], minlength=rows * columns)
+    image[count > 0] /= count[count > 0, None]
+    return image.reshape(rows, columns, 4)
 
 
 def plot_history(path: str | os.PathLike, steps: Sequence[float], energy: Sequence[float],
@@ -134,4 +160,4 @@ def plot_force_displacement(path: str | os.PathLike,
     return _save(fig, path)
 
 
-__all__ = ["plot_design", "plot_history", "plot_force_displacement", "VON_MISES_LABEL"]
+__all__ = ["particle_image", "plot_design", "plot_history", "plot_force_displacement", "VON_MISES_LABEL"]

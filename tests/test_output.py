@@ -21,7 +21,7 @@ from deto_newton.output import (
     write_history_csv,
     write_json,
 )
-from deto_newton.plots import plot_design, plot_force_displacement, plot_history
+from deto_newton.plots import particle_image, plot_design, plot_force_displacement, plot_history
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -360,6 +360,32 @@ def test_plot_design_disks_are_in_data_units(tmp_path):
     small, large = disk_ink(10, 6), disk_ink(40, 24)
     assert small > 0
     assert abs(large / small - 1) < 0.1  # disks sized in points would give about 16 times more ink
+
+
+def test_particle_image_is_the_mean_colour_of_the_particles_in_each_pixel():
+    positions = np.array([[0.1, 0.1], [0.2, 0.2], [1.9, 0.1]])
+    colours = np.array([[1.0, 0, 0, 1], [0, 0, 1.0, 0.5], [0, 1.0, 0, 1]])
+    image = particle_image(positions, colours, lo=(0, 0), hi=(2, 1), shape=(2, 4))
+    assert image.shape == (2, 4, 4)
+    np.testing.assert_allclose(image[0, 0], [0.5, 0, 0.5, 0.75])  # the two particles of the first pixel
+    np.testing.assert_allclose(image[0, 3], [0, 1, 0, 1])
+    assert np.count_nonzero(image[..., 3]) == 2  # every other pixel transparent
+
+
+def test_a_million_particle_design_is_drawn_as_an_image_with_the_same_ink(tmp_path):
+    """Disks below MIN_DISK_PIXELS are drawn as an image: a solid design still fills the lattice's box."""
+    from matplotlib.image import imread
+
+    def ink(nelx, nely):
+        pos = hex_positions(nelx, nely)
+        counts = []
+        for value in (1.0, 0.0):
+            path = plot_design(tmp_path / f"{nelx}_{value}.png", pos, 0.5, np.full(len(pos), value))
+            counts.append(np.count_nonzero(imread(path)[..., :3].mean(axis=2) < 0.5))
+        return counts[0] - counts[1]
+
+    disks, image = ink(90, 30), ink(1732, 577)  # 2,685 disks; 999,076 particles as an image
+    assert image > 0 and abs(image / disks - 1) < 0.15  # hexagonal disks cover 91 % of their box
 
 
 def test_plot_design_is_fast_for_30000_particles(tmp_path):
