@@ -65,7 +65,9 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
     results = collect(root, tasks, records)
     findings = all_findings(results)
     lines = [f"# The paper's Section 3, reproduced with deto-newton ({plan.name} plan)", "",
-             (f"Made by `{command}` in {seconds / 60:.1f} min (wall, this machine)." if timed else
+             (f"Made by `{command}` in {seconds / 60:.1f} min (wall, this machine"
+             + (f"; {_previous(records)} tasks had finished in an earlier invocation and were skipped)."
+                if _previous(records) else ").") if timed else
               f"Written from the finished tasks by `{command} --report-only`; each task's time is in the tables.")
              + f" Plan: {plan.note}.",
              "Every equilibrium is the end of the quasi-static path (DESIGN.md), certified stable unless a table says "
@@ -107,6 +109,10 @@ def _plate_section(results: Results) -> list[str]:
         lines.append(f"| {width:g} | " + " | ".join(cells) + " |")
     lines += ["| paper (Fig. 5) | | | 53.5 | 6.12 | 47.75 | 7.83 | 2.34 |", ""]
     return lines
+
+
+def _previous(records) -> int:
+    return sum(bool(r.get("previously_finished")) for r in records)
 
 
 def _task_status(tasks, records) -> list[str]:
