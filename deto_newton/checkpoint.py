@@ -34,7 +34,7 @@ def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> N
     for name in OPTIONAL_ARRAYS:
         if getattr(state, name) is not None:
             arrays[name] = getattr(state, name)
-    write_design_npz(path, **arrays)
+    write_design_npz(path, compressed=False, **arrays)
 
 
 def load_checkpoint(path: Path, fingerprint: str) -> OptimizationState:

@@ -233,8 +233,10 @@ def read_history_csv(path: str | os.PathLike) -> list[dict[str, Any]]:
 
 # ---------------------------------------------------------------- design npz
 
-def write_design_npz(path: str | os.PathLike, **arrays: Any) -> Path:
-    """``np.savez_compressed`` of ``arrays`` to exactly ``path`` (no '.npz' appended), atomically.
+def write_design_npz(path: str | os.PathLike, *, compressed: bool = True, **arrays: Any) -> Path:
+    """``np.savez_compressed`` (``np.savez`` when not ``compressed``: a checkpoint written every
+    step, where zlib would cost seconds at 10⁶ particles) of ``arrays`` to exactly ``path`` (no
+    '.npz' appended), atomically.
 
     Entries that are None are left out, so optional arrays (stresses, ...) can
     be passed unconditionally. Object arrays are refused: the file must load
@@ -244,7 +246,8 @@ def write_design_npz(path: str | os.PathLike, **arrays: Any) -> Path:
     for name, value in kept.items():
         if value.dtype == object:
             raise TypeError(f"design array {name!r} has dtype object; npz files here are read without pickle")
-    return atomic_write(path, lambda f: np.savez_compressed(f, **kept), binary=True)
+    save = np.savez_compressed if compressed else np.savez
+    return atomic_write(path, lambda f: save(f, **kept), binary=True)
 
 
 def read_design_npz(path: str | os.PathLike) -> dict[str, np.ndarray]:
