@@ -1,0 +1,36 @@
+"""Does the OC loop settle on the cases whose plain OC 2-cycles (issue 12)? Small versions of
+the paper's weak_c cases and the cantilevers, run to ``--max-steps``: how each ended, U, the
+last max changes and U values, and how many steps the oscillation damping acted on.
+
+Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_oscillation.py [--max-steps 200]
+Plain OC for comparison: the same with the optimiser of commit 0b37570
+(`git checkout 0b37570 -- deto_newton/optimize.py`, then restore it).
+"""
+import argparse
+import time
+
+import deto_newton as dn
+
+SCENES = (("three_support_settlement", "weak_c", 30, 10), ("doubly_fixed_beam", "weak_c", 30, 11),
+          ("cantilever", "lin", 20, 7), ("cantilever", "lin", 24, 9), ("cantilever", "lin", 30, 11))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--max-steps", type=int, default=200)
+    args = parser.parse_args()
+    for case, material, nelx, nely in SCENES:
+        scene = dn.load_case(case, material=material, nelx=nelx, nely=nely)
+        t0 = time.perf_counter()
+        opt = dn.optimize(scene, progress=False, max_steps=args.max_steps)
+        h = opt.history
+        changes = " ".join(f"{r['max_change']:.3f}" for r in h[-5:])
+        energies = " ".join(f"{r['energy']:.5g}" for r in h[-6:])
+        damped = sum(bool(r.get("oscillating")) for r in h)
+        print(f"{case} {material} {nelx}x{nely}: {opt.reason} after {len(h)} steps, U {h[-1]['energy']:.6g} kN·mm, "
+              f"last max changes {changes}, last U {energies}, damped steps {damped}, "
+              f"{time.perf_counter() - t0:.0f} s", flush=True)
+
+
+if __name__ == "__main__":
+    main()
