@@ -105,7 +105,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     An update that reaches its move limit pointing back against the last one (:func:`_reverses`)
     is redone with half the damping exponent α (down to MIN_ALPHA_FRACTION × ``optimization.alpha``),
     which stays halved while the design oscillates and doubles back after each step that does not
-    (history columns ``alpha``, ``oscillating``). A run that never oscillates is plain OC.
+    (history columns ``alpha``, ``oscillating``). A run that never oscillates is plain OC. The run
+    has converged when the update with the full α would change χ by less than ``optimization.tol``
+    (``undamped_change``; a damped update is small because α is).
     """
     opt = scene.optimization
     spec = solver_spec(solver)
@@ -125,7 +127,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         state = load_checkpoint(checkpoint, fingerprint)
     else:
         state = OptimizationState(step=0, chi=validate_design(scene, None), displacements=None, history=[])
-    converged = bool(state.history) and state.history[-1]["max_change"] < opt.tol
+    converged = bool(state.history) and state.history[-1].get("undamped_change", state.history[-1]["max_change"]) < opt.tol
     reason = "converged" if converged else "max-steps"
     started = time.perf_counter()
     result = None
@@ -159,8 +161,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
             alpha *= 0.5
             new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
         change = float(np.max(np.abs(new_chi - state.chi)))
+        undamped = change if alpha == opt.alpha else _undamped_change(state.chi, s_hat, target_volume, opt, move)
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
-        record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating)
+        record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
                                   history=state.history + [record], path_states=result.stats.get("path_states"),
                                   analysed_chi=analysed_chi, s_hat=s_hat)
@@ -169,7 +172,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         reporter(record)
         if callback is not None:
             callback(OptimizationStep(record, analysed_chi, result))
-        if change < opt.tol:
+        if undamped < opt.tol:  # a damped update is small because of α: not a sign of an optimum
             converged, reason = True, "converged"
     reporter(None)
     final = None
@@ -199,6 +202,12 @@ def _next_alpha(history: list[dict], full_alpha: float) -> float:
     if last.get("alpha") is None:
         return full_alpha
     return float(last["alpha"]) if last.get("oscillating") else min(full_alpha, 2.0 * float(last["alpha"]))
+
+
+def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, opt, move: float) -> float:
+    """max |Δχ| of the update with the full damping exponent: the convergence test of a damped step."""
+    undamped, _ = oc_update(chi, s_hat, target_volume, alpha=opt.alpha, move=move, chi_min=opt.chi_min)
+    return float(np.max(np.abs(undamped - chi)))
 
 
 def _reverses(change: np.ndarray, state: OptimizationState, move: float) -> bool:

@@ -54,3 +54,14 @@ def test_a_resumed_oscillating_run_ends_as_the_uninterrupted_one(small_cantileve
     assert np.array_equal(resumed.chi, opt.chi)
     columns = ("energy", "max_change", "alpha", "oscillating", "move")
     assert [[r[c] for c in columns] for r in resumed.history] == [[r[c] for c in columns] for r in opt.history]
+
+
+def test_a_damped_update_is_not_taken_for_convergence():
+    """Convergence is judged on the update with the full α: a damped one is small because α is."""
+    from deto_newton.oc import oc_update
+    from deto_newton.optimize import MIN_ALPHA_FRACTION, _undamped_change
+
+    opt = dn.load_case("cantilever").optimization
+    chi, s_hat = np.full(10, 0.5), np.linspace(1.0, 1.5, 10)
+    damped, _ = oc_update(chi, s_hat, 5.0, alpha=MIN_ALPHA_FRACTION * opt.alpha, move=opt.move, chi_min=opt.chi_min)
+    assert np.max(np.abs(damped - chi)) < opt.tol < _undamped_change(chi, s_hat, 5.0, opt, opt.move)
