@@ -201,6 +201,7 @@ def _cmd_paper(args) -> int:
     started = time.perf_counter()
     if args.report_only:
         records = sweep.finished_records(tasks, out)
+        sweep.write_table(out, tasks, {r["name"]: r for r in records})
     else:
         records = sweep.run_sweep(tasks, out, serial=args.serial, scheduler=args.scheduler, workers=args.workers)
     report = paper.write_report(out, plan, tasks, records, command, time.perf_counter() - started,
