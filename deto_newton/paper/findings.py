@@ -13,13 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .metrics import Curve, central_share, relative_change, solid_peak_stress
+from .metrics import Curve, central_share, outer_share, relative_change, solid_peak_stress
 from .plan import BEAM, GRID_MATERIALS, SETTLEMENT, TOP, run_name
 
 CHANGE_FACTOR = 2.0
 SIMILAR = 0.10
 SIGNIFICANT = 0.20
-PILLAR_SHIFT = 0.05  # the weak design's pillar share this far below lin's: mass moved to the branches
+BRANCH_SHIFT = 0.05  # the weak design's outer-half share this far above lin's: mass moved to the branches
 PLATEAU_STRESS_GPA = 0.477  # the paper's estimate of the weak plateau stress (Sec. 2)
 
 
@@ -94,10 +94,12 @@ def top_findings(r: Results) -> list[Finding]:
         out.append(_cannot(source, claim, _missing(lin, weak)))
     else:
         scene = r.scenes[TOP]
-        share_lin, share_weak = central_share(scene, lin.chi), central_share(scene, weak.chi)
-        out.append(_holds(source, claim, share_weak < share_lin - PILLAR_SHIFT,
-                          f"share of the mass above the centre support {share_weak:.1%} (weak) against "
-                          f"{share_lin:.1%} (lin); rule: at least {PILLAR_SHIFT:.0%} lower"))
+        share_lin, share_weak = outer_share(scene, lin.chi), outer_share(scene, weak.chi)
+        out.append(_holds(source, claim, share_weak > share_lin + BRANCH_SHIFT,
+                          f"share of the mass in the outer halves of the span {share_weak:.1%} (weak) against "
+                          f"{share_lin:.1%} (lin); rule: at least {BRANCH_SHIFT:.0%} (points) higher; above the "
+                          f"centre support {central_share(scene, weak.chi):.1%} against "
+                          f"{central_share(scene, lin.chi):.1%}"))
     for material in ("lin", "weak"):
         base = r.run(TOP, material)
         for variant, claim, rule in (

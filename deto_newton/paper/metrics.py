@@ -105,6 +105,15 @@ def central_share(scene, chi: np.ndarray) -> float:
     return float(np.sum(chi[inside]) / np.sum(chi))
 
 
+def outer_share(scene, chi: np.ndarray) -> float:
+    """Share of the mass Σχ in the outer halves of the span (|x − x_centre| > span / 4): the
+    branches that reach for the lateral supports, where the centre-support share saturates
+    (the whole column above the centre support is solid in every three_support_top design)."""
+    x = scene.lattice.positions[:, 0]
+    outer = np.abs(x - 0.5 * (x.min() + x.max())) > 0.25 * (x.max() - x.min())
+    return float(np.sum(chi[outer]) / np.sum(chi))
+
+
 def mirror_asymmetry(scene, chi: np.ndarray) -> float:
     """Mean |χ_i − χ_i'| over particles, i' the mirror image of i about the vertical mid-line
     (0 for a left–right symmetric design; particles without a mirror image are skipped)."""

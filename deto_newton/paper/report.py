@@ -10,7 +10,8 @@ import numpy as np
 from ..output import atomic_write, write_history_csv
 from ..plots import plot_force_displacement
 from .findings import Results, all_findings
-from .metrics import Curve, central_share, load_curve, load_run, mirror_asymmetry, scene_of, solid_peak_stress
+from .metrics import (Curve, central_share, load_curve, load_run, mirror_asymmetry, outer_share, scene_of,
+                      solid_peak_stress)
 from .plan import (BEAM, GRID_MATERIALS, PLATE_WIDTHS_MM, SETTLEMENT, TOP, TOP_MATERIALS, PaperPlan,
                    plate_name)
 
@@ -128,14 +129,15 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
              f"{scene.lattice.nelx} × {scene.lattice.nely} lattice ({scene.n_particles} particles), "
              f"f = {scene.optimization.f}.", "",
              "| run | OC steps | ended | U_tot (kN·mm) | reaction (kN) | stable | snaps on the final path "
-             "| mass above the centre support | mirror asymmetry mean abs(Δχ) | solid peak von Mises (MPa) | time (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| mass above the centre support | mass in the outer halves | mirror asymmetry mean abs(Δχ) | solid peak von Mises (MPa) | time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     histories = []
     for run in (r for r in results.runs.values() if r.case == case):
         rec = run.record
         lines.append(f"| {run.name} | {rec['steps']} | {rec['reason']} | {rec['energy_kN_mm']:.5g} | "
                      f"{rec['reaction_kN']:.4g} | {rec['stable']} | {rec['snaps']} | "
-                     f"{central_share(scene, run.chi):.1%} | {mirror_asymmetry(scene, run.chi):.3f} | "
+                     f"{central_share(scene, run.chi):.1%} | {outer_share(scene, run.chi):.1%} | "
+                     f"{mirror_asymmetry(scene, run.chi):.3f} | "
                      f"{solid_peak_stress(run) * 1e3:.0f} | {rec['seconds']:.0f} |")
         histories.append((run.name, [h["step"] for h in run.history], [h["energy"] for h in run.history]))
         shutil.copyfile(run.folder / "design.png", out / "designs" / f"{run.name}.png")
