@@ -344,20 +344,21 @@ def test_plot_design(tmp_path, design, with_stress):
     assert_png(out)
 
 
-def test_plot_design_disks_are_in_data_units(tmp_path):
-    """Touching solid disks cover the same share of the picture whatever the lattice size (sized in mm, not points)."""
+def solid_ink(folder, nelx, nely) -> int:
+    """Dark pixels of a solid design's figure less those of a void one (axes, ticks and colour bar)."""
     from matplotlib.image import imread
 
-    def disk_ink(nelx, nely):
-        """Dark pixels of a solid design less those of a void one (axes, ticks and colour bar)."""
-        pos = hex_positions(nelx, nely)
-        counts = []
-        for value in (1.0, 0.0):
-            path = plot_design(tmp_path / f"{nelx}_{value}.png", pos, 0.5, np.full(len(pos), value))
-            counts.append(np.count_nonzero(imread(path)[..., :3].mean(axis=2) < 0.5))
-        return counts[0] - counts[1]
+    pos = hex_positions(nelx, nely)
+    counts = []
+    for value in (1.0, 0.0):
+        path = plot_design(folder / f"{nelx}_{value}.png", pos, 0.5, np.full(len(pos), value))
+        counts.append(np.count_nonzero(imread(path)[..., :3].mean(axis=2) < 0.5))
+    return counts[0] - counts[1]
 
-    small, large = disk_ink(10, 6), disk_ink(40, 24)
+
+def test_plot_design_disks_are_in_data_units(tmp_path):
+    """Touching solid disks cover the same share of the picture whatever the lattice size (sized in mm, not points)."""
+    small, large = solid_ink(tmp_path, 10, 6), solid_ink(tmp_path, 40, 24)
     assert small > 0
     assert abs(large / small - 1) < 0.1  # disks sized in points would give about 16 times more ink
 
@@ -374,17 +375,7 @@ def test_particle_image_is_the_mean_colour_of_the_particles_in_each_pixel():
 
 def test_a_million_particle_design_is_drawn_as_an_image_with_the_same_ink(tmp_path):
     """Disks below MIN_DISK_PIXELS are drawn as an image: a solid design still fills the lattice's box."""
-    from matplotlib.image import imread
-
-    def ink(nelx, nely):
-        pos = hex_positions(nelx, nely)
-        counts = []
-        for value in (1.0, 0.0):
-            path = plot_design(tmp_path / f"{nelx}_{value}.png", pos, 0.5, np.full(len(pos), value))
-            counts.append(np.count_nonzero(imread(path)[..., :3].mean(axis=2) < 0.5))
-        return counts[0] - counts[1]
-
-    disks, image = ink(90, 30), ink(1732, 577)  # 2,685 disks; 999,076 particles as an image
+    disks, image = solid_ink(tmp_path, 90, 30), solid_ink(tmp_path, 1732, 577)  # 2,685 disks; 999,076 particles as an image
     assert image > 0 and abs(image / disks - 1) < 0.15  # hexagonal disks cover 91 % of their box
 
 
