@@ -174,8 +174,7 @@ def _cmd_study_effects(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    if args.workers is not None and args.workers < 1:
-        raise CommandError(f"--workers {args.workers}: must be a positive number of worker processes")
+    _check_workers(args)
     tasks = sweep.load_spec(args.spec)
     out = Path(args.out) if args.out else Path("runs") / f"sweep-{Path(args.spec).stem}"
     where = "serially" if args.serial else (f"on the Dask scheduler {args.scheduler}" if args.scheduler
@@ -186,8 +185,7 @@ def _cmd_sweep(args) -> int:
 
 
 def _cmd_paper(args) -> int:
-    if args.workers is not None and args.workers < 1:
-        raise CommandError(f"--workers {args.workers}: must be a positive number of worker processes")
+    _check_workers(args)
     if args.max_steps is not None and args.max_steps < 1:
         raise CommandError(f"--max-steps {args.max_steps}: must be a positive number of steps")
     plan = paper.PLANS["quick" if args.quick else "full"]
@@ -208,6 +206,11 @@ def _cmd_paper(args) -> int:
                                 timed=not args.report_only)
     print(f"deto: report in {report}")
     return _sweep_summary(records, out)
+
+
+def _check_workers(args) -> None:
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers {args.workers}: must be a positive number of worker processes")
 
 
 def _sweep_summary(records: list[dict], out: Path) -> int:

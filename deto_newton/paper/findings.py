@@ -187,6 +187,11 @@ def _loss(peaks, design, material) -> float:
     return 1 - peaks[(design, material)] / peaks[(design, design)]
 
 
+def _worst_losses(peaks) -> dict:
+    """Per design, the largest strength loss over the materials other than its own."""
+    return {d: max(_loss(peaks, d, m) for m in GRID_MATERIALS if m != d) for d in GRID_MATERIALS}
+
+
 def _settlement_specifics(peaks, own, own_fig, grid_fig, curves) -> list[Finding]:
     out = []
     needed = list(curves.values())
@@ -200,7 +205,7 @@ def _settlement_specifics(peaks, own, own_fig, grid_fig, curves) -> list[Finding
     if _missing(*needed):
         out.append(_cannot(grid_fig, claim, _missing(*needed)))
     else:
-        worst = {d: max(_loss(peaks, d, m) for m in GRID_MATERIALS if m != d) for d in GRID_MATERIALS}
+        worst = _worst_losses(peaks)
         holds = worst["weak"] <= 0.0 and all(worst[d] > 0 for d in GRID_MATERIALS if d != "weak")
         out.append(_holds(grid_fig, claim, holds, "largest strength loss per design: "
                           + ", ".join(f"{d} {v:+.1%}" for d, v in worst.items())))
@@ -241,7 +246,7 @@ def _beam_specifics(peaks, own, own_fig, grid_fig, curves, r: Results) -> list[F
     if _missing(*needed):
         out.append(_cannot(grid_fig, claim, _missing(*needed)))
     else:
-        worst = {d: max(_loss(peaks, d, m) for m in GRID_MATERIALS if m != d) for d in GRID_MATERIALS}
+        worst = _worst_losses(peaks)
         holds = worst["weak"] < SIMILAR and worst["weak_c"] > 0.3 and worst["weak_t"] > 0.3
         out.append(_holds(grid_fig, claim, holds, "largest strength loss per design: "
                           + ", ".join(f"{d} {v:+.1%}" for d, v in worst.items())

@@ -38,7 +38,8 @@ def collect(root: Path, tasks, records) -> Results:
                   for m in TOP_MATERIALS}
     runs, curves, scenes, plate = {}, {}, {}, {}
     for task, record in zip(tasks, records):
-        scenes.setdefault(task.case, scene_of(task))
+        if task.case not in scenes:  # one scene per case (setdefault would build one per task)
+            scenes[task.case] = scene_of(task)
         if task.name in plate_keys:
             design, material, width = plate_keys[task.name]
             curve = load_curve(root, task, record, design or "uniform")

@@ -67,13 +67,13 @@ def run_sweep(tasks: list[Task], root: str | Path, *, serial: bool = False, sche
 def finished_records(tasks: list[Task], root: str | Path) -> list[dict]:
     """The records of the tasks finished in ``root`` ("not run" for the others), running nothing."""
     root = Path(root)
+    ordered(list(tasks))  # the same checks as a sweep: unique names, known dependencies
     records = []
-    for task in ordered(list(tasks)):
+    for task in tasks:
         record = finished_record(root, task)
         records.append(record if record is not None else
                        {"name": task.name, "kind": task.kind, "status": "not run", "error": "not finished in " + str(root)})
-    order = {t.name: i for i, t in enumerate(tasks)}
-    return sorted(records, key=lambda r: order[r["name"]])
+    return records
 
 
 def write_table(root: Path, tasks: list[Task], records: dict) -> None:

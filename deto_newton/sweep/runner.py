@@ -19,10 +19,9 @@ import numpy as np
 
 from ..analysis import analyze
 from ..optimize import optimize
-from ..output import read_design_npz, read_json, write_json
+from ..output import atomic_write, read_design_npz, read_json, write_json
 from ..plots import plot_design, plot_force_displacement
 from ..run_output import design_stresses, force_displacement, write_run
-from ..output import atomic_write
 from ..scene import load_case
 from .tasks import Task
 
