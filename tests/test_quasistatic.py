@@ -143,7 +143,8 @@ def test_a_warm_path_that_keeps_failing_is_dropped():
     warm = dn.analyze(scene, chi=0.3, warm_path=noise, warm_iterations=5)
     assert warm.converged and warm.stats["warm_start"].startswith("path, dropped after load factor")
     assert warm.energy == pytest.approx(cold.energy, rel=1e-10)
-    assert warm.iterations <= cold.iterations + 5 * WARM_FAILURES + 5  # no warm attempts after the drop
+    assert warm.stats["warm_levels"] == WARM_FAILURES  # no warm attempts after the drop
+    assert cold.stats["warm_levels"] == 0
 
 
 def test_the_loose_level_tolerance_changes_nothing_but_the_cost():

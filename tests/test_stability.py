@@ -381,13 +381,16 @@ def test_main_job_final_state_is_stable(main_job):
     cert = certify(problem, opt.equilibrium.displacements, workspace=ws)
     assert cert.stable is True and cert.negative_eigenvalues == 0 and cert.method == "cholesky-shift"
     assert abs(cert.min_eigenvalue) < cert.tolerance
-    # the inertia itself, without the shift's help: no negative pivot in an LDLᵀ of K at all
+    # the inertia itself with 1e-5 of the certificate's shift: no eigenvalue below −1e-13 × max K_ii,
+    # the round-off of the void clusters (an unshifted LDLᵀ's sign count is round-off's choice:
+    # dense eigh finds eigenvalues of −1e-14 × max K_ii there, and that count went from 0 to 196
+    # when the order of the shifted factorisations changed)
     from solvers.stability import _count_negative_pivots, _lower_tangent
     from solvers.assembly import block_coefficients
     from solvers.bonds import bond_forces
     state = bond_state(problem, opt.equilibrium.displacements.ravel())
-    matrix, _ = _lower_tangent(ws, problem, block_coefficients(problem, state, bond_forces(problem, state)))
-    assert _count_negative_pivots(ws, matrix, 0.0) == 0
+    matrix, diagonal = _lower_tangent(ws, problem, block_coefficients(problem, state, bond_forces(problem, state)))
+    assert _count_negative_pivots(ws, matrix, 1e-13 * np.max(np.abs(diagonal))) == 0
 
 
 def test_main_job_states_of_small_increments_are_stable(main_job):

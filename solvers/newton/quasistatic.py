@@ -70,18 +70,20 @@ def follow_path(session: Session, warm_path=None):
     history = [(0.0, point.u)]
     certificate = None
     warm_failures = 0  # consecutive levels whose warm start failed
+    warm_levels = 0  # levels started from the warm path
     if session.path:
         session.path.start()
     for k, target in enumerate(levels):
         ctx.rtol = None if k == len(levels) - 1 else max(opts.level_rtol, opts.rtol)  # the answer: rtol
         try:
             warm_u = None if warm is None else warm[k]
+            warm_levels += warm_u is not None
             lam, point, certificate, history, warm_failed = _advance(session, lam, point, history, float(target),
                                                                      warm_u, events, weights)
         except Failure as failure:
             reason = "min-increment" if failure.reason not in ("max-iterations", "callback") else failure.reason
             return session.finish(point.u, False, reason, lam, certificate=certificate, protocol="path",
-                                  events=events, last_increment_failure=failure.reason,
+                                  events=events, last_increment_failure=failure.reason, warm_levels=warm_levels,
                                   path_states=np.array(states) if states else None)
         warm_failures = warm_failures + 1 if warm_failed else 0
         if warm is not None and warm_failures == WARM_FAILURES:
@@ -95,7 +97,7 @@ def follow_path(session: Session, warm_path=None):
     if opts.estimate_eigenvalue and final is not None and final.min_eigenvalue is None:
         final = session.certify(point.u, estimate_eigenvalue=True)
     return session.finish(point.u, True, "converged", 1.0, certificate=final, protocol="path", events=events,
-                          path_states=np.array(states))
+                          warm_levels=warm_levels, path_states=np.array(states))
 
 
 def _check_warm_path(warm_path, levels: np.ndarray, n_dofs: int):
