@@ -227,19 +227,23 @@ def _reverses(change: np.ndarray, state: OptimizationState, move: float) -> bool
 
 
 def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds: float) -> OptimizationState | None:
-    """The last OC update redone with half its move limit, from the last analysed design and its
-    sensitivities, because the design it produced has no equilibrium; None when that is not
-    possible (the first design, no sensitivities kept, or MAX_RETREATS retreats already). The
-    failed analysis's ``failed_seconds`` count in that step's ``seconds``."""
+    """The last OC update redone with half its move limit (and the damping exponent α it used),
+    from the last analysed design and its sensitivities, because the design it produced has no
+    equilibrium; None when that is not possible (the first design, no sensitivities kept, or
+    MAX_RETREATS retreats already). The failed analysis's ``failed_seconds`` count in that
+    step's ``seconds``; ``undamped_change`` is the full-α update's at the halved limit."""
     if not state.history or state.analysed_chi is None or state.s_hat is None:
         return None
     last = state.history[-1]
     if int(last.get("retreats", 0)) >= MAX_RETREATS:
         return None
     move = 0.5 * float(last.get("move", opt.move))
-    chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=opt.alpha, move=move,
-                       chi_min=opt.chi_min)
-    amended = {**last, "max_change": float(np.max(np.abs(chi - state.analysed_chi))), "move": move,
+    alpha = float(last.get("alpha", opt.alpha))
+    chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
+    change = float(np.max(np.abs(chi - state.analysed_chi)))
+    undamped = change if alpha == opt.alpha else _undamped_change(state.analysed_chi, state.s_hat, target_volume,
+                                                                  opt, move)
+    amended = {**last, "max_change": change, "move": move, "undamped_change": undamped,
                "retreats": int(last.get("retreats", 0)) + 1, "seconds": float(last["seconds"]) + failed_seconds}
     return replace(state, chi=chi, history=state.history[:-1] + [amended])
 

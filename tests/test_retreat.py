@@ -75,6 +75,35 @@ def test_the_retreat_is_the_oc_update_with_half_the_move(monkeypatch):
     assert opt.history[1]["retreats"] == 1
 
 
+def test_a_damped_update_is_redone_with_its_own_damping(monkeypatch):
+    """Step 2's update was damped (α halved: the design oscillated); its retreat keeps that α and
+    records the full-α update's change at the halved move limit as ``undamped_change``."""
+    scene = _scene()
+    _failing_designs(monkeypatch, {3})
+    real_reverses = optimize_module._reverses
+    monkeypatch.setattr(optimize_module, "_reverses",
+                        lambda change, state, move: state.step == 1 or real_reverses(change, state, move))
+    seen = []
+    opt = dn.optimize(scene, progress=False, max_steps=3, callback=lambda report: seen.append(report))
+    o, n = scene.optimization, scene.lattice.n_particles
+    step_2 = opt.history[1]
+    assert step_2["alpha"] == o.alpha / 2 and step_2["retreats"] == 1 and step_2["move"] == o.move / 2
+    chi_2, chi_3 = seen[1].chi, seen[2].chi
+    from deto_newton.filtering import SensitivityFilter
+    from deto_newton.scene import equilibrium_problem
+    from deto_newton.sensitivity import sensitivities
+
+    problem = equilibrium_problem(scene, chi_2)
+    s = sensitivities(chi_2, scene.lattice.bonds, problem.potential.energy(seen[1].equilibrium.elongations), o.p)
+    s_hat = SensitivityFilter.from_lattice(scene.lattice, o.r_min, o.beta)(chi_2, s) if o.filter else s
+    damped, _ = oc_update(chi_2, s_hat, o.f * n, alpha=o.alpha / 2, move=o.move / 2, chi_min=o.chi_min)
+    undamped, _ = oc_update(chi_2, s_hat, o.f * n, alpha=o.alpha, move=o.move / 2, chi_min=o.chi_min)
+    np.testing.assert_array_equal(chi_3, damped)
+    assert step_2["undamped_change"] == pytest.approx(np.max(np.abs(undamped - chi_2)), rel=1e-12)
+    assert step_2["max_change"] == pytest.approx(np.max(np.abs(damped - chi_2)), rel=1e-12)
+    assert abs(chi_3.sum() - o.f * n) < 1e-9 * n
+
+
 def test_after_max_retreats_the_run_ends_in_equilibrium_failed(monkeypatch):
     scene = _scene()
     _failing_designs(monkeypatch, set(range(3, 3 + optimize_module.MAX_RETREATS + 1)))
