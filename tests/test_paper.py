@@ -25,13 +25,38 @@ def test_the_plan_has_every_run_and_cross_evaluation_of_section_3():
         tasks = paper_tasks(plan)
         runs = [t for t in tasks if t.kind == "optimize"]
         evaluations = [t for t in tasks if t.kind == "evaluate"]
-        assert len(runs) == 6 + 4 + 4 and len(evaluations) == 4 + 16 + 16 + 3 * 3 * 2  # + the plate widths
+        # + the plate and support widths (3 designs × 2 materials each) and 3 lattices (uniform, 2 materials)
+        assert len(runs) == 6 + 4 + 4 and len(evaluations) == 4 + 16 + 16 + 2 * 3 * 3 * 2 + 3 * 2
         top = {t.name: t for t in runs if t.case == TOP}
         assert dict(top["three_support_top-weak-nofilter"].overrides)["optimization.filter"] is False
         assert top["three_support_top-weak-ramp"].solver == "fire" and top["three_support_top-weak"].solver == "newton"
         assert {(t.design, t.material) for t in evaluations if t.case == SETTLEMENT} == {
             (f"{SETTLEMENT}-{d}", m) for d in GRID_MATERIALS for m in GRID_MATERIALS}
     assert PLANS["full"].overrides(TOP) == () and PLANS["quick"].capped(3).max_steps == 3
+    lattices = {dict(t.overrides)["nelx"]: dict(t.overrides)["nely"] for t in paper_tasks(PLANS["full"])
+                if "lattice=" in t.name}
+    assert lattices == {60: 20, 90: 30, 180: 60}
+
+
+def test_the_geometry_sweeps_change_only_their_dimension():
+    """Each width sweep moves its regions and keeps them symmetric about mid-span; every task's
+    scene builds, and at 9 mm the regions are the case file's own."""
+    import deto_newton as dn
+    from deto_newton.paper.plan import support_overrides
+
+    plan = PLANS["quick"]
+    tasks = [t for t in paper_tasks(plan) if "supports=" in t.name or "plate=" in t.name or "lattice=" in t.name]
+    for task in tasks:
+        scene = dn.load_case(task.case, material=task.material, **dict(task.overrides))
+        span = scene.lattice.positions[:, 0].max()
+        for particles in (scene.fixed_dofs[:, 0], scene.prescribed[:, 0].astype(int)):  # (particle, dof) rows
+            x = scene.lattice.positions[particles, 0]
+            assert np.allclose(np.sort(x), np.sort(span - x)), task.name  # mirror-symmetric
+    default = dn.load_case(TOP, nelx=30, nely=10)
+    nine = dn.load_case(TOP, nelx=30, nely=10, **dict(support_overrides(9.0)))
+    np.testing.assert_array_equal(default.fixed_dofs, nine.fixed_dofs)
+    wide = dn.load_case(TOP, nelx=30, nely=10, **dict(support_overrides(18.0)))
+    assert len(wide.fixed_dofs) > len(default.fixed_dofs)
 
 
 def _curve(case, design, material, peak, stiffness=50.0, complete=True):
@@ -88,7 +113,8 @@ def test_quick_paper_matches_its_stored_results(quick_paper):
 
 def test_quick_paper_report_states_every_finding_and_case(quick_paper):
     report = (quick_paper / "report" / "report.md").read_text()
-    assert "68 of 68 tasks finished" in report and "## The plate width" in report
+    assert "92 of 92 tasks finished" in report and "## The geometry the paper's text leaves open" in report
+    assert "| 18 |" in report and "| 60 × 20 |" in report
     for section in ("## Findings", "## three_support_top", "## three_support_settlement", "## doubly_fixed_beam"):
         assert section in report
     assert "*paper 53.5*" in report and "*paper 7.83*" in report

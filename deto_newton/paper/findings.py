@@ -33,10 +33,11 @@ class Finding:
 
 class Results:
     """A finished paper sweep: runs by name, curves by (case, design material, material), scenes
-    by case, and the plate-width curves by (design material or None, material, width in mm)."""
+    by case, and the geometry sweeps' curves by (parameter, design material or None, material,
+    value) (plan.GeometryPoint)."""
 
-    def __init__(self, runs: dict, curves: dict, scenes: dict, plate: dict | None = None):
-        self.runs, self.curves, self.scenes, self.plate = runs, curves, scenes, plate or {}
+    def __init__(self, runs: dict, curves: dict, scenes: dict, geometry: dict | None = None):
+        self.runs, self.curves, self.scenes, self.geometry = runs, curves, scenes, geometry or {}
 
     def curve(self, case, design, material) -> Curve | None:
         return self.curves.get((case, design, material))

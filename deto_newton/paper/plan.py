@@ -7,6 +7,8 @@ cross-evaluations "optimised for A, evaluated with B".
   what Fig. 4c's "slower" case approaches); both base designs evaluated with lin and weak (Fig. 5).
 - three_support_settlement (Fig. 7–9) and doubly_fixed_beam (Fig. 11–13): lin, weak, weak_c,
   weak_t, and every design evaluated with every one of the four (the 4×4 grids of Fig. 9, 13).
+- the geometry the paper's text leaves open, for three_support_top: its plate width, its
+  support widths and its lattice (the domain's size at D = 1 mm), each at three values.
 """
 from __future__ import annotations
 
@@ -18,6 +20,8 @@ TOP, SETTLEMENT, BEAM = "three_support_top", "three_support_settlement", "doubly
 TOP_MATERIALS = ("lin", "weak")
 GRID_MATERIALS = ("lin", "weak", "weak_c", "weak_t")
 PLATE_WIDTHS_MM = (4.5, 9.0, 18.0)  # three_support_top's plate, DESIGN.md: 9 mm (40 <= x <= 49 of 89 mm)
+SUPPORT_WIDTHS_MM = (4.5, 9.0, 18.0)  # each of its three bottom supports, DESIGN.md: 9 mm
+LATTICE_SCALES = (2 / 3, 1.0, 2.0)  # its lattice (nelx, nely) × these, D = 1 mm: the domain's size
 DESIGN_SPAN_MM = 89.0  # the span of particle centres at the default 90 × 30 lattice
 TOP_VARIANTS = {  # Fig. 4c: variant -> (scene overrides, solver)
     "base": ((), "newton"),
@@ -63,6 +67,23 @@ def evaluation_name(case: str, design_material: str, material: str) -> str:
     return f"{case}-{design_material}--as-{material}"
 
 
+@dataclass(frozen=True)
+class GeometryPoint:
+    """One evaluation of the geometry the paper's text leaves open: ``parameter`` ("plate",
+    "supports" or "lattice") at ``value`` (a width in mm, or the (nelx, nely) lattice), the
+    design optimised for ``design`` (None: the uniform start χ = f) evaluated with ``material``."""
+
+    parameter: str
+    value: float | tuple
+    design: str | None
+    material: str
+
+    @property
+    def name(self) -> str:
+        value = f"{self.value:g}mm" if self.parameter != "lattice" else "x".join(map(str, self.value))
+        return f"{TOP}-{self.design or 'uniform'}--as-{self.material}-{self.parameter}={value}"
+
+
 def plate_overrides(width_mm: float) -> tuple:
     """three_support_top's plate (the top-row particles pushed down and held in x) ``width_mm``
     wide at the default lattice, centred, as fractions of the span (so it scales with nelx)."""
@@ -71,21 +92,54 @@ def plate_overrides(width_mm: float) -> tuple:
     return (("support.4.region.x", region), ("imposed.1.region.x", region))
 
 
-def plate_name(design_material: str | None, material: str, width_mm: float) -> str:
-    return f"{TOP}-{design_material or 'uniform'}--as-{material}-plate={width_mm:g}mm"
+def support_overrides(width_mm: float) -> tuple:
+    """Its three bottom supports each ``width_mm`` wide at the default lattice (the lateral ones
+    from the domain's ends inwards, the centre one centred), as fractions of the span."""
+    w = width_mm / DESIGN_SPAN_MM
+    return (("support.1.region.x", [0.0, w]), ("support.2.region.x", [0.5 - 0.5 * w, 0.5 + 0.5 * w]),
+            ("support.3.region.x", [1.0 - w, 1.0]))
+
+
+def top_lattice(plan: PaperPlan) -> tuple[int, int]:
+    """three_support_top's (nelx, nely) in ``plan``."""
+    size = plan.lattices.get(TOP)
+    if size is None:
+        from ..scene import load_case
+
+        lattice = load_case(TOP).lattice
+        size = (lattice.nelx, lattice.nely)
+    return tuple(size)
+
+
+def geometry_points(plan: PaperPlan) -> list[GeometryPoint]:
+    """The plate and support widths (the uniform design and both base designs, each evaluated
+    with lin and weak) and the domain's size (the uniform design: an optimised design belongs
+    to its lattice)."""
+    nelx, nely = top_lattice(plan)
+    widths = [GeometryPoint(parameter, width, design, material)
+              for parameter, values in (("plate", PLATE_WIDTHS_MM), ("supports", SUPPORT_WIDTHS_MM))
+              for width in values for design in (None, *TOP_MATERIALS) for material in TOP_MATERIALS]
+    sizes = [GeometryPoint("lattice", (round(nelx * k), round(nely * k)), None, material)
+             for k in LATTICE_SCALES for material in TOP_MATERIALS]
+    return widths + sizes
 
 
 def geometry_tasks(plan: PaperPlan) -> list[Task]:
-    """The plate width the paper's text leaves open: the uniform design and the lin and weak
-    base designs evaluated with lin and weak at each of PLATE_WIDTHS_MM."""
+    """The evaluations of :func:`geometry_points`, each from rest on the quasi-static path."""
     size = plan.overrides(TOP)
-    return [Task(name=plate_name(design, material, width), kind="evaluate", case=TOP, material=material,
-                 overrides=size + plate_overrides(width), design=design and run_name(TOP, design))
-            for width in PLATE_WIDTHS_MM for design in (None, *TOP_MATERIALS) for material in TOP_MATERIALS]
+    tasks = []
+    for point in geometry_points(plan):
+        if point.parameter == "lattice":
+            overrides = (("nelx", point.value[0]), ("nely", point.value[1]))
+        else:
+            overrides = size + (plate_overrides if point.parameter == "plate" else support_overrides)(point.value)
+        tasks.append(Task(name=point.name, kind="evaluate", case=TOP, material=point.material, overrides=overrides,
+                          design=point.design and run_name(TOP, point.design)))
+    return tasks
 
 
 def paper_tasks(plan: PaperPlan) -> list[Task]:
-    """The optimisations first, then the cross-evaluations, then the plate-width sweep."""
+    """The optimisations first, then the cross-evaluations, then the geometry sweeps."""
     runs, evaluations = [], []
     for case, materials, variants in ((TOP, TOP_MATERIALS, TOP_VARIANTS),
                                       (SETTLEMENT, GRID_MATERIALS, {"base": TOP_VARIANTS["base"]}),

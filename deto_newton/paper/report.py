@@ -12,8 +12,8 @@ from ..plots import plot_force_displacement
 from .findings import Results, all_findings
 from .metrics import (Curve, central_share, load_curve, load_run, mirror_asymmetry, outer_share, scene_of,
                       solid_peak_stress)
-from .plan import (BEAM, GRID_MATERIALS, PLATE_WIDTHS_MM, SETTLEMENT, TOP, TOP_MATERIALS, PaperPlan,
-                   plate_name)
+from .plan import (BEAM, GRID_MATERIALS, LATTICE_SCALES, PLATE_WIDTHS_MM, SETTLEMENT, SUPPORT_WIDTHS_MM, TOP,
+                   TOP_MATERIALS, PaperPlan, geometry_points, top_lattice)
 
 CASES = ((TOP, TOP_MATERIALS, "Sec. 3.1, Fig. 3–5"), (SETTLEMENT, GRID_MATERIALS, "Sec. 3.2, Fig. 6–9"),
          (BEAM, GRID_MATERIALS, "Sec. 3.3, Fig. 10–13"))
@@ -31,21 +31,21 @@ QUANTITIES = (("stiffness_kN_per_mm", "initial stiffness (kN/mm)"), ("peak_kN", 
               ("energy_kN_mm", "energy at the imposed displacement (kN·mm)"))
 
 
-def collect(root: Path, tasks, records) -> Results:
+def collect(root: Path, plan: PaperPlan, tasks, records) -> Results:
     """The finished runs and curves of a paper sweep."""
     by_name = {t.name: t for t in tasks}
-    plate_keys = {plate_name(d, m, w): (d, m, w) for w in PLATE_WIDTHS_MM for d in (None, *TOP_MATERIALS)
-                  for m in TOP_MATERIALS}
-    runs, curves, scenes, plate = {}, {}, {}, {}
+    points = {point.name: point for point in geometry_points(plan)}
+    runs, curves, scenes, geometry = {}, {}, {}, {}
     for task, record in zip(tasks, records):
+        if task.name in points:
+            point = points[task.name]
+            curve = load_curve(root, task, record, point.design or "uniform")
+            if curve is not None:
+                geometry[(point.parameter, point.design, point.material, point.value)] = curve
+            continue
         if task.case not in scenes:  # one scene per case (setdefault would build one per task)
             scenes[task.case] = scene_of(task)
-        if task.name in plate_keys:
-            design, material, width = plate_keys[task.name]
-            curve = load_curve(root, task, record, design or "uniform")
-            if curve is not None:
-                plate[(design, material, width)] = curve
-        elif task.kind == "optimize":
+        if task.kind == "optimize":
             variant = task.name.removeprefix(f"{task.case}-{task.material}").lstrip("-") or "base"
             run = load_run(root, task, record, variant)
             if run is not None:
@@ -55,7 +55,7 @@ def collect(root: Path, tasks, records) -> Results:
             curve = load_curve(root, task, record, design_material)
             if curve is not None:
                 curves[(task.case, design_material, task.material)] = curve
-    return Results(runs, curves, scenes, plate)
+    return Results(runs, curves, scenes, geometry)
 
 
 def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seconds: float,
@@ -64,7 +64,7 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
     sweep's wall time; otherwise the report was written from finished tasks, and says so)."""
     out = root / "report"
     (out / "designs").mkdir(parents=True, exist_ok=True)
-    results = collect(root, tasks, records)
+    results = collect(root, plan, tasks, records)
     findings = all_findings(results)
     lines = [f"# The paper's Section 3, reproduced with deto-newton ({plan.name} plan)", "",
              (f"Made by `{command}` in {seconds / 60:.1f} min (wall, this machine"
@@ -82,35 +82,59 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
               "deto_newton/paper/findings.py (fixed before the runs, never tuned to agree).", ""]
     for case, materials, where in CASES:
         lines += _case_section(out, results, case, materials, where)
-    lines += _plate_section(results)
+    lines += _geometry_section(results, plan)
     text = "\n".join(lines) + "\n"
     write_history_csv(out / "findings.csv", [f.__dict__ for f in findings])
     return atomic_write(out / "report.md", lambda f: f.write(text))
 
 
-def _plate_section(results: Results) -> list[str]:
-    """How the quantities the paper reports move with three_support_top's plate width."""
-    lines = ["## The plate width the paper's text leaves open (three_support_top)", "",
-             "DESIGN.md fixes the plate at the top-row particles with 40 ≤ x ≤ 49 mm (9 mm of the 89 mm span); "
-             "the paper's figures are lost and its text gives no width. The case file keeps DESIGN.md's plate, "
-             "written as fractions of the span so that it scales with the lattice; nothing here changes it. "
-             "Each design is evaluated from rest on the quasi-static path with the plate as wide as the first "
-             "column says (the base designs were optimised with the 9 mm plate).", "",
-             "| plate width (mm) | uniform: lin stiffness (kN/mm) | uniform: weak peak (kN) | lin design: lin "
-             "stiffness | lin design: weak peak | weak design: lin stiffness | weak design: weak peak | weak "
-             "design: weak energy (kN·mm) |", "|---|---|---|---|---|---|---|---|"]
-    columns = ((None, "lin", "stiffness_kN_per_mm"), (None, "weak", "peak_kN"), ("lin", "lin", "stiffness_kN_per_mm"),
-               ("lin", "weak", "peak_kN"), ("weak", "lin", "stiffness_kN_per_mm"), ("weak", "weak", "peak_kN"),
-               ("weak", "weak", "energy_kN_mm"))
-    for width in PLATE_WIDTHS_MM:
-        cells = []
-        for design, material, quantity in columns:
-            curve = results.plate.get((design, material, width))
-            cells.append("not run" if curve is None else
-                         f"{getattr(curve, quantity):.4g}" + ("" if curve.complete else " (incomplete)"))
-        lines.append(f"| {width:g} | " + " | ".join(cells) + " |")
-    lines += ["| paper (Fig. 5) | | | 53.5 | 6.12 | 47.75 | 7.83 | 2.34 |", ""]
-    return lines
+WIDTH_COLUMNS = ((None, "lin", "stiffness_kN_per_mm"), (None, "weak", "peak_kN"), ("lin", "lin", "stiffness_kN_per_mm"),
+                 ("lin", "weak", "peak_kN"), ("weak", "lin", "stiffness_kN_per_mm"), ("weak", "weak", "peak_kN"),
+                 ("weak", "weak", "energy_kN_mm"))
+
+
+def _geometry_section(results: Results, plan: PaperPlan) -> list[str]:
+    """How the quantities the paper reports move with three_support_top's plate width, support
+    widths and lattice size, none of which its text fixes."""
+    nelx, nely = top_lattice(plan)
+    lines = ["## The geometry the paper's text leaves open (three_support_top)", "",
+             "DESIGN.md fixes the plate at the top-row particles with 40 ≤ x ≤ 49 mm and the three supports at "
+             "0 ≤ x ≤ 9, 40 ≤ x ≤ 49 and 80 ≤ x ≤ 89 mm (9 mm each of the 89 mm span) on a 90 × 30 lattice of "
+             "D = 1 mm; the paper's figures are lost and its text gives none of these. The case file keeps "
+             "DESIGN.md's choices, written as fractions of the span so that they scale with the lattice; nothing "
+             "here changes them. Each design is evaluated from rest on the quasi-static path with one dimension "
+             "changed (the base designs were optimised with the case's own geometry).", ""]
+    for parameter, values, title in (("plate", PLATE_WIDTHS_MM, "plate width (mm)"),
+                                     ("supports", SUPPORT_WIDTHS_MM, "width of each support (mm)")):
+        lines += [f"| {title} | uniform: lin stiffness (kN/mm) | uniform: weak peak (kN) | lin design: lin "
+                  "stiffness | lin design: weak peak | weak design: lin stiffness | weak design: weak peak | weak "
+                  "design: weak energy (kN·mm) |", "|---|---|---|---|---|---|---|---|"]
+        for width in values:
+            cells = [_cell(results.geometry.get((parameter, design, material, width)), quantity)
+                     for design, material, quantity in WIDTH_COLUMNS]
+            lines.append(f"| {width:g} | " + " | ".join(cells) + " |")
+        lines += ["| paper (Fig. 5) | | | 53.5 | 6.12 | 47.75 | 7.83 | 2.34 |", ""]
+    lines += [f"The lattice at D = 1 mm, regions scaled with it (×{', ×'.join(f'{k:.3g}' for k in LATTICE_SCALES)} "
+              f"of the plan's {nelx} × {nely}): the uniform design only, since an optimised design belongs to "
+              "its lattice. In 2D a bond network's stiffness does not change with the domain's size at a fixed "
+              "shape, while a force capped by a plateau grows with the number of bonds across a section, so "
+              "this table shows which of the paper's numbers a different domain size could explain.", "",
+              "| lattice | particles | lin stiffness (kN/mm) | lin energy (kN·mm) | weak stiffness (kN/mm) | "
+              "weak peak (kN) | weak energy (kN·mm) |", "|---|---|---|---|---|---|---|"]
+    for k in LATTICE_SCALES:
+        size = (round(nelx * k), round(nely * k))
+        lin, weak = (results.geometry.get(("lattice", None, m, size)) for m in TOP_MATERIALS)
+        particles = size[0] * size[1] - size[1] // 2
+        lines.append(f"| {size[0]} × {size[1]} | {particles} | {_cell(lin, 'stiffness_kN_per_mm')} | "
+                     f"{_cell(lin, 'energy_kN_mm')} | {_cell(weak, 'stiffness_kN_per_mm')} | "
+                     f"{_cell(weak, 'peak_kN')} | {_cell(weak, 'energy_kN_mm')} |")
+    return lines + [""]
+
+
+def _cell(curve: Curve | None, quantity: str) -> str:
+    if curve is None:
+        return "not run"
+    return f"{getattr(curve, quantity):.4g}" + ("" if curve.complete else " (incomplete)")
 
 
 def _previous(records) -> int:
