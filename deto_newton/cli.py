@@ -197,15 +197,21 @@ def _cmd_paper(args) -> int:
                          + (["--max-steps", str(args.max_steps)] if args.max_steps else []))
     print(f"deto: the paper's Section 3 ({plan.name} plan): {len(tasks)} tasks, output {out}", flush=True)
     started = time.perf_counter()
-    if args.report_only:
-        records = sweep.finished_records(tasks, out)
+    chosen = tasks if not args.only else sweep.selected(tasks, args.only)
+    if args.only:
+        print(f"deto: --only: {len(chosen)} of the {len(tasks)} tasks (with the runs they read designs from)")
+    ran = [] if args.report_only else sweep.run_sweep(chosen, out, serial=args.serial, scheduler=args.scheduler,
+                                                       workers=args.workers)
+    if args.report_only or args.only:  # the report covers every task finished in --out
+        by_name = {r["name"]: r for r in ran}
+        records = [by_name.get(r["name"], r) for r in sweep.finished_records(tasks, out)]
         sweep.write_table(out, tasks, {r["name"]: r for r in records})
     else:
-        records = sweep.run_sweep(tasks, out, serial=args.serial, scheduler=args.scheduler, workers=args.workers)
+        records = ran
     report = paper.write_report(out, plan, tasks, records, command, time.perf_counter() - started,
-                                timed=not args.report_only)
+                                timed=not (args.report_only or args.only))
     print(f"deto: report in {report}")
-    return _sweep_summary(records, out)
+    return _sweep_summary(records if args.report_only else ran, out)
 
 
 def _check_workers(args) -> None:
@@ -277,6 +283,9 @@ def build_parser() -> argparse.ArgumentParser:
     pap.add_argument("--max-steps", type=int, metavar="N", help="cap every optimisation at N OC steps")
     pap.add_argument("--report-only", action="store_true",
                      help="write the report from the tasks finished in --out, running nothing")
+    pap.add_argument("--only", action="append", metavar="PATTERN",
+                     help="run only the tasks whose name matches (shell pattern, repeatable) and the runs they "
+                          "read designs from; the report covers every task finished in --out")
     _add_cluster_options(pap, "runs/paper-PLAN")
     pap.set_defaults(func=_cmd_paper)
     return parser

@@ -138,3 +138,19 @@ def _toml(spec: dict) -> str:
         for entry in spec.get(section, []):
             lines += [f"[[{section}]]"] + [f"{k} = {value(v)}" for k, v in entry.items()]
     return "\n".join(lines) + "\n"
+
+
+def test_paper_only_runs_the_matching_tasks_and_the_runs_they_read(tmp_path, capsys):
+    """`deto paper --only PATTERN`: the matching tasks and the optimisations whose designs they
+    read, nothing else; the report covers what is finished; a pattern matching nothing is an error."""
+    out = tmp_path / "paper"
+    status = main(["paper", "--quick", "--max-steps", "1", "--serial", "--out", str(out),
+                   "--only", "three_support_top-lin--as-lin-supports=*"])
+    assert status == 0
+    finished = sorted(p.name for p in out.iterdir() if (p / "task.json").is_file())
+    assert finished == ["three_support_top-lin", *(f"three_support_top-lin--as-lin-supports={w}mm"
+                                                   for w in ("18", "4.5", "9"))]
+    report = (out / "report" / "report.md").read_text()
+    assert "4 of 92 tasks finished" in report and "| 18 |" in report
+    assert main(["paper", "--quick", "--out", str(out), "--only", "no-such-task*"]) == 2
+    assert "--only 'no-such-task*' matches no task" in capsys.readouterr().err

@@ -110,7 +110,7 @@ def _geometry_section(results: Results, plan: PaperPlan) -> list[str]:
                   "stiffness | lin design: weak peak | weak design: lin stiffness | weak design: weak peak | weak "
                   "design: weak energy (kN·mm) |", "|---|---|---|---|---|---|---|---|"]
         for width in values:
-            cells = [_cell(results.geometry.get((parameter, design, material, width)), quantity)
+            cells = [_value_cell(results.geometry.get((parameter, design, material, width)), quantity)
                      for design, material, quantity in WIDTH_COLUMNS]
             lines.append(f"| {width:g} | " + " | ".join(cells) + " |")
         lines += ["| paper (Fig. 5) | | | 53.5 | 6.12 | 47.75 | 7.83 | 2.34 |", ""]
@@ -125,13 +125,14 @@ def _geometry_section(results: Results, plan: PaperPlan) -> list[str]:
         size = (round(nelx * k), round(nely * k))
         lin, weak = (results.geometry.get(("lattice", None, m, size)) for m in TOP_MATERIALS)
         particles = size[0] * size[1] - size[1] // 2
-        lines.append(f"| {size[0]} × {size[1]} | {particles} | {_cell(lin, 'stiffness_kN_per_mm')} | "
-                     f"{_cell(lin, 'energy_kN_mm')} | {_cell(weak, 'stiffness_kN_per_mm')} | "
-                     f"{_cell(weak, 'peak_kN')} | {_cell(weak, 'energy_kN_mm')} |")
+        lines.append(f"| {size[0]} × {size[1]} | {particles} | {_value_cell(lin, 'stiffness_kN_per_mm')} | "
+                     f"{_value_cell(lin, 'energy_kN_mm')} | {_value_cell(weak, 'stiffness_kN_per_mm')} | "
+                     f"{_value_cell(weak, 'peak_kN')} | {_value_cell(weak, 'energy_kN_mm')} |")
     return lines + [""]
 
 
-def _cell(curve: Curve | None, quantity: str) -> str:
+def _value_cell(curve: Curve | None, quantity: str) -> str:
+    """One quantity of one geometry-sweep curve, or why it is missing."""
     if curve is None:
         return "not run"
     return f"{getattr(curve, quantity):.4g}" + ("" if curve.complete else " (incomplete)")

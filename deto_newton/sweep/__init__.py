@@ -5,6 +5,6 @@ into its own folder, atomically and resumably) and returns their records.
 """
 from .execute import DaskUnavailable, finished_records, run_sweep, write_table
 from .runner import SweepConflict, run_task
-from .tasks import SweepSpecError, Task, load_spec, tasks_from_spec
+from .tasks import SweepSpecError, Task, load_spec, selected, tasks_from_spec
 
-__all__ = ["DaskUnavailable", "finished_records", "SweepConflict", "SweepSpecError", "Task", "load_spec", "run_sweep", "run_task", "tasks_from_spec", "write_table"]
+__all__ = ["DaskUnavailable", "finished_records", "SweepConflict", "SweepSpecError", "Task", "load_spec", "run_sweep", "run_task", "selected", "tasks_from_spec", "write_table"]

@@ -91,6 +91,21 @@ class Task:
                    max_steps=data.get("max_steps"), solver=data.get("solver", "newton"), design=data.get("design"))
 
 
+def selected(tasks: list[Task], patterns) -> list[Task]:
+    """The tasks whose name matches one of the shell-style ``patterns`` (fnmatch), with the
+    optimisations they read designs from, in the given order; a SweepSpecError when a
+    pattern matches nothing."""
+    from fnmatch import fnmatchcase
+
+    for pattern in patterns:
+        if not any(fnmatchcase(t.name, pattern) for t in tasks):
+            raise SweepSpecError(f"--only {pattern!r} matches no task; for example: "
+                                 f"{', '.join(t.name for t in tasks[:3])}")
+    chosen = {t.name for t in tasks if any(fnmatchcase(t.name, p) for p in patterns)}
+    chosen |= {d for t in tasks if t.name in chosen for d in t.depends}
+    return [t for t in tasks if t.name in chosen]
+
+
 def ordered(tasks: list[Task]) -> list[Task]:
     """The tasks with every one after the task it depends on (otherwise in the given order);
     a SweepSpecError for a duplicate name or a dependency on a task that is not listed."""
