@@ -89,7 +89,6 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
     history = []  # relative residual after each iteration, for the stall test
     energies = []  # ... and Π
     window = int(opts.stall_iterations)
-    lin.new_increment()
     reuses, contraction, escapes = 0, np.inf, 0
     for iteration in range(budget + 1):
         rnorm, scale, tol = check_convergence(ctx, point, remaining or 0.0)
@@ -102,7 +101,6 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
             if escaped is None:
                 return point, iteration
             point, remaining, escapes, contraction = escaped, None, escapes + 1, np.inf
-            lin.new_increment()
             history.clear()
             energies.clear()
             continue

@@ -42,8 +42,6 @@ class Linearisation:
         self.kind, self.tau_used = "true", 0.0
         self.indefinite = False
         self.mechanism = False  # the last factorisation needed a shift: the next goes to it straight away
-        self.skips = 0  # ... and while it lasts, this many more skip the unshifted attempt
-        self.next_skips = 1  # ... doubling after every unshifted attempt that fails (new_increment resets)
 
     def _factorize(self, matrix, shift=0.0):
         t0 = time.perf_counter()
@@ -58,12 +56,6 @@ class Linearisation:
         self.factor_at = None
         tau = self.tau
         failed = False
-        if allow_shift and self.mechanism and self.skips > 0:  # the mechanism lasts: straight to the shift
-            self.skips -= 1
-            matrix, coefficients, indefinite = model.tangent(point, tau)
-            return self._factor_shifted(point, matrix, coefficients, tau if indefinite else None)
-        if self.mechanism:  # this unshifted attempt failing skips twice as many next time
-            self.skips, self.next_skips = self.next_skips, 2 * self.next_skips
         while True:
             matrix, coefficients, indefinite = model.tangent(point, tau)
             try:
@@ -82,7 +74,6 @@ class Linearisation:
                 tau = TAU_FIRST if tau == 0.0 else min(1.0, 10.0 * tau)
                 continue
             self.indefinite, self.mechanism = indefinite, False
-            self.new_increment()
             if indefinite:  # relax towards the true tangent, but not straight back to a level that just failed
                 self.tau = tau if failed else (0.25 * tau if 0.25 * tau >= TAU_MIN else 0.0)
             else:
@@ -160,11 +151,6 @@ class Linearisation:
     def reusable(self) -> bool:
         """A factorisation is held that a chord step may use."""
         return self.factor_at is not None
-
-    def new_increment(self):
-        """A new start (an increment, a level, a saddle escape): the next factorisation tries the
-        unshifted tangent again even while a mechanism lasts."""
-        self.skips, self.next_skips = 0, 1
 
     def invalidate(self):
         self.factor_at = None
