@@ -7,8 +7,12 @@ only that (so one ordering's memory does not hide another's). Ratios are against
 "default" (it tries AMD and, when METIS is compiled in and the fill is poor, METIS, keeping the
 better) measured in the same run.
 
+With ``--modes supernodal simplicial`` each ordering is also measured with CHOLMOD's simplicial
+factorisation (LDLᵀ, what solvers.linalg.Cholmod(mode="simplicial") runs), against the
+supernodal default in the same run.
+
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_ordering.py [--sizes 90x30 300x100 ...]
-     [--orderings default amd metis nesdis] [--repeats 3]
+     [--orderings default amd metis nesdis] [--modes supernodal simplicial] [--repeats 3]
 """
 from __future__ import annotations
 
@@ -30,8 +34,8 @@ SIZES = ["90x30", "300x100", "520x173", "900x300", "1732x577"]
 ORDERINGS = ["default", "amd", "metis", "nesdis"]
 
 
-def measure(size: str, ordering: str, repeats: int, queue) -> None:
-    """In a child process: one ordering at one size; puts a dict on ``queue``."""
+def measure(size: str, ordering: str, mode: str, repeats: int, queue) -> None:
+    """In a child process: one ordering and factorisation mode at one size; puts a dict on ``queue``."""
     from sksparse import cholmod
 
     from solvers import assembly
@@ -43,7 +47,7 @@ def measure(size: str, ordering: str, repeats: int, queue) -> None:
     model = Model(problem, assembler, "lower")
     matrix = model.tangent(model.point(np.zeros(problem.n_dofs)), 0.0)[0]
     t0 = time.perf_counter()
-    factor = cholmod.analyze(matrix, mode="supernodal", ordering_method=ordering)
+    factor = cholmod.analyze(matrix, mode=mode, ordering_method=ordering)
     analysis = time.perf_counter() - t0
     times = []
     for _ in range(repeats):
@@ -51,7 +55,8 @@ def measure(size: str, ordering: str, repeats: int, queue) -> None:
         factor.cholesky_inplace(matrix)
         times.append(time.perf_counter() - t0)
     nnz_l = int(factor.L().nnz)
-    queue.put({"size": size, "particles": problem.n_particles, "ordering": ordering, "analysis_s": analysis,
+    queue.put({"size": size, "particles": problem.n_particles, "ordering": ordering, "mode": mode,
+               "analysis_s": analysis,
                "factorisation_s": float(np.median(times)), "nnz_L": nnz_l,
                "peak_rss_GiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20})
 
@@ -60,27 +65,29 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--sizes", nargs="+", default=SIZES)
     parser.add_argument("--orderings", nargs="+", default=ORDERINGS)
+    parser.add_argument("--modes", nargs="+", default=["supernodal"], choices=("supernodal", "simplicial"))
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     context = mp.get_context("spawn")
-    print(f"{'size':>9} {'particles':>9} {'ordering':>8} {'analysis s':>10} {'factor s':>9} {'nnz(L)':>11} "
+    print(f"{'size':>9} {'particles':>9} {'ordering':>8} {'mode':>10} {'analysis s':>10} {'factor s':>9} {'nnz(L)':>11} "
           f"{'peak GiB':>8} {'factor / default':>16} {'nnz / default':>13}")
     for size in args.sizes:
         rows = []
         for ordering in args.orderings:
-            queue = context.Queue()
-            child = context.Process(target=measure, args=(size, ordering, args.repeats, queue))
-            child.start()
-            row = queue.get()
-            child.join()
-            rows.append(row)
-        base = next((r for r in rows if r["ordering"] == "default"), rows[0])
+            for mode in args.modes:
+                queue = context.Queue()
+                child = context.Process(target=measure, args=(size, ordering, mode, args.repeats, queue))
+                child.start()
+                row = queue.get()
+                child.join()
+                rows.append(row)
+        base = next((r for r in rows if r["ordering"] == "default" and r["mode"] == "supernodal"), rows[0])
         for r in rows:
-            print(f"{r['size']:>9} {r['particles']:>9} {r['ordering']:>8} {r['analysis_s']:>10.3f} "
+            print(f"{r['size']:>9} {r['particles']:>9} {r['ordering']:>8} {r['mode']:>10} {r['analysis_s']:>10.3f} "
                   f"{r['factorisation_s']:>9.3f} {r['nnz_L']:>11,} {r['peak_rss_GiB']:>8.2f} "
                   f"{r['factorisation_s'] / base['factorisation_s']:>16.2f} {r['nnz_L'] / base['nnz_L']:>13.2f}",
                   flush=True)
-    print(json.dumps({"orderings": args.orderings, "sizes": args.sizes}))
+    print(json.dumps({"orderings": args.orderings, "modes": args.modes, "sizes": args.sizes}))
 
 
 if __name__ == "__main__":
