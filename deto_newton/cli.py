@@ -194,7 +194,9 @@ def _cmd_paper(args) -> int:
     tasks = paper.paper_tasks(plan)
     out = Path(args.out) if args.out else Path("runs") / f"paper-{plan.name}"
     command = shlex.join(["deto", "paper", "--out", str(out)] + (["--quick"] if args.quick else [])
-                         + (["--max-steps", str(args.max_steps)] if args.max_steps else []))
+                         + (["--max-steps", str(args.max_steps)] if args.max_steps else [])
+                         + (["--report-only"] if args.report_only else [])
+                         + [word for pattern in args.only or () for word in ("--only", pattern)])
     print(f"deto: the paper's Section 3 ({plan.name} plan): {len(tasks)} tasks, output {out}", flush=True)
     started = time.perf_counter()
     chosen = tasks if not args.only else sweep.selected(tasks, args.only)

@@ -70,7 +70,8 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
              (f"Made by `{command}` in {seconds / 60:.1f} min (wall, this machine"
              + (f"; {_previous(records)} tasks had finished in an earlier invocation and were skipped)."
                 if _previous(records) else ").") if timed else
-              f"Written from the finished tasks by `{command} --report-only`; each task's time is in the tables.")
+              f"Written from the tasks finished in the output folder by `{command}`; each task's time is in the "
+              f"tables.")
              + f" Plan: {plan.note}.",
              "Every equilibrium is the end of the quasi-static path (DESIGN.md), certified stable unless a table says "
              "otherwise; the paper's figures came from damped dynamics at a finite ramp rate.", ""]
