@@ -140,16 +140,13 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
         trial_lam = min(target, lam + step)
         if target - trial_lam < 1e-12:
             trial_lam = target
-        start, fell, own = None, False, None
+        start, fell = None, False
         if warm_u is not None and trial_lam == target:
             start = warm_point(session.problem, ctx.model, warm_u, trial_lam)
-            own = predict(ctx, history, trial_lam)  # where this design's own branch leads
             session.extras["warm_start"] = "path"
         try:
             predicted, trial = _solve_at(session, history, trial_lam, start, budget_end,
                                          opts.warm_iterations if start is not None else None)
-            if own is not None and _jumped(session, weights, point, own, trial):
-                raise Failure("warm-off-branch", "the warm state is not on this design's branch")
         except Failure as failure:
             ctx.lin.invalidate()
             if failure.reason in ("max-iterations", "callback"):
