@@ -8,7 +8,9 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job, 
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
      .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
-continuation protocol (made here in ~3 s), weak, u = 0.4 mm.
+continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
+``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
+analyses next) tables that design of the main job's scene instead, down to increment 0.00625.
 """
 from __future__ import annotations
 
@@ -76,8 +78,15 @@ def convergence_table(label: str, analyse, increments) -> None:
         previous = res
 
 
-def increments():
+def increments(design: str | None = None):
     scene = main_job_scene()
+    if design is not None:
+        with np.load(design) as stored:
+            chi = stored["chi"]
+        convergence_table(f"the design in {design}, weak",
+                          lambda h: dn.analyze(scene, chi=chi, path_increment=h, estimate_eigenvalue=False),
+                          INCREMENTS[1:4])
+        return
     chi = table_design(scene)
     convergence_table("the table's design (main job's continuation optimum), weak",
                       lambda h: dn.analyze(scene, chi=chi, path_increment=h, estimate_eigenvalue=False), INCREMENTS)
@@ -192,11 +201,12 @@ def main():
                         help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
     parser.add_argument("--figure", help="rates: write energy and reaction against rate to this PNG")
+    parser.add_argument("--design", help="increments: an .npz with a chi array to table instead (see above)")
     args = parser.parse_args()
     if args.part == "protocols":
         protocols()
     elif args.part == "increments":
-        increments()
+        increments(args.design)
     elif args.part == "settings":
         settings()
     elif args.part == "shifts":

@@ -146,13 +146,16 @@ class _LDLt:
 
 
 def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace | None = None,
-            estimate_eigenvalue: bool = True,
-            relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE) -> StabilityCertificate:
+            estimate_eigenvalue: bool = True, relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE,
+            llt: Cholmod | None = None) -> StabilityCertificate:
     """Stability certificate of displacement state ``u`` ((2N,) or (N, 2), mm) of ``problem``.
 
     ``workspace`` (of the problem's pattern) keeps the certificate's factorisations' symbolic
     analyses between calls; ``estimate_eigenvalue=False`` gives the inertia only (one
-    factorisation when stable). See the module docstring for the method and the tolerance.
+    factorisation when stable). ``llt``: a supernodal CHOLMOD backend of the same pattern to
+    factor on instead of the certificate's own (a finished Newton solve's, so that one factor,
+    not two, is held: at 10⁶ particles each is ~2 GB); its factor is overwritten. See the
+    module docstring for the method and the tolerance.
     """
     t0 = time.perf_counter()
     u = np.asarray(u, dtype=float).ravel()
@@ -177,7 +180,8 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
     scale = float(np.max(np.abs(diagonal)))
     tolerance = relative_tolerance * scale if scale > 0 else float(np.finfo(float).tiny)
 
-    llt = workspace.backend(LLT_BACKEND, lambda name: Cholmod(mode="supernodal"))
+    if llt is None:
+        llt = workspace.backend(LLT_BACKEND, lambda name: Cholmod(mode="supernodal"))
     try:
         llt.factorize(matrix, shift=tolerance)
         negatives, method = 0, "cholesky-shift"

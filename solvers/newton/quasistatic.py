@@ -95,7 +95,7 @@ def follow_path(session: Session, warm_path=None):
             session.path.add(model, lam, point)
     final = certificate
     if opts.estimate_eigenvalue and final is not None and final.min_eigenvalue is None:
-        final = session.certify(point.u, estimate_eigenvalue=True)
+        final = session.certify(point.u, estimate_eigenvalue=True, final=True)
     return session.finish(point.u, True, "converged", 1.0, certificate=final, protocol="path", events=events,
                           warm_levels=warm_levels, path_states=np.array(states))
 

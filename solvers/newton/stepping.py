@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from ..assembly import Workspace, tangent_product
-from ..linalg import get_linear_solver
+from ..linalg import Cholmod, get_linear_solver
 from ..problem import EquilibriumProblem
 from ..result import make_result
 from ..stability import LDLT_BACKEND, LLT_BACKEND, NOT_CHECKED, StabilityCertificate, certify
@@ -68,13 +68,26 @@ class Session:
                            atol=default_atol(problem) if opts.atol is None else float(opts.atol))
         self.path = PathRecorder(problem, path_points) if trace_path else None
         self.extras = {"warm_start": "none"}
+        self.shared_certificate_work = {"factorisations": 0, "solves": 0, "failed_factorisations": 0}  # final
+        # certificates made on Newton's backend (see certify)
 
-    def certify(self, u, estimate_eigenvalue: bool | None = None) -> StabilityCertificate:
-        """Stability certificate of state ``u`` (the workspace keeps its symbolic analyses)."""
+    def certify(self, u, estimate_eigenvalue: bool | None = None, final: bool = False) -> StabilityCertificate:
+        """Stability certificate of state ``u`` (the workspace keeps its symbolic analyses).
+
+        ``final``: Newton is done, so a supernodal CHOLMOD backend of Newton's factors it (one
+        factor held instead of two); its work is counted as the certificate's."""
         estimate = self.opts.estimate_eigenvalue if estimate_eigenvalue is None else estimate_eigenvalue
         self.ctx.counts.stability_checks += 1
-        return certify(self.problem, u, workspace=self.workspace, estimate_eigenvalue=estimate,
-                       relative_tolerance=self.opts.certificate_tolerance)
+        shared = final and isinstance(self.backend, Cholmod) and self.backend.mode == "supernodal"
+        before = dict(self.backend.counters())
+        certificate = certify(self.problem, u, workspace=self.workspace, estimate_eigenvalue=estimate,
+                              relative_tolerance=self.opts.certificate_tolerance,
+                              llt=self.backend if shared else None)
+        if shared:
+            self.ctx.lin.invalidate()  # Newton's factor is gone
+            for key in self.shared_certificate_work:
+                self.shared_certificate_work[key] += self.backend.counters()[key] - before[key]
+        return certificate
 
     def certify_converged(self, point: Point) -> StabilityCertificate:
         """The inertia certificate of a converged point (no eigenpair), on the certificate's own
@@ -88,11 +101,13 @@ class Session:
         The state is certified here unless ``certificate`` is given or ``opts.certify`` is off.
         """
         if certificate is None:
-            certificate = self.certify(u) if self.opts.certify and np.all(np.isfinite(u)) else NOT_CHECKED
+            certificate = (self.certify(u, final=True) if self.opts.certify and np.all(np.isfinite(u))
+                           else NOT_CHECKED)
         ctx, backend = self.ctx, self.backend
         model, lin = ctx.model, ctx.lin
         counters = backend.counters()
-        done = {name: counters[name] - self.counters0.get(name, 0) for name in counters}
+        shared = self.shared_certificate_work
+        done = {name: counters[name] - self.counters0.get(name, 0) - shared.get(name, 0) for name in counters}
         counts, last = ctx.counts, ctx.convergence
         stats = {**self.extras, **extra, "load_factor": load_factor, "increments": counts.increments,
                  "increment_attempts": counts.increment_attempts, "increment_failures": counts.increment_failures,
@@ -111,7 +126,8 @@ class Session:
                          force_scale=last.force_scale, tolerance=last.tolerance,
                          relative_residual=last.relative_residual, energy_decrement=last.energy_decrement)
         work = self._certificate_counters()
-        stats.update(certificate_factorisations=work["factorisations"], certificate_solves=work["solves"])
+        stats.update(certificate_factorisations=work["factorisations"] + shared["factorisations"],
+                     certificate_solves=work["solves"] + shared["solves"])
         return make_result(self.problem, u, converged, reason, stats, self.path.result() if self.path else None,
                            iterations=counts.iterations, force_evaluations=model.force_evaluations,
                            factorisations=done["factorisations"], solves=done["solves"],
