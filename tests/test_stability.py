@@ -460,3 +460,19 @@ def test_a_mode_is_oriented_by_itself_not_by_round_off():
     a, b = (_normalised_mode(m) for m in tipped)
     np.testing.assert_allclose(a, b, atol=1e-14)
     np.testing.assert_allclose(_normalised_mode(-mode), a, atol=1e-14)  # either sign in, one out
+
+
+def test_a_finished_solve_certifies_on_newtons_own_factor(three_support_top):
+    """The final certificate reuses Newton's backend: the workspace never makes the certificate's
+    own LLᵀ backend (one factor held, not two), and the verdict and eigenvalue are those of an
+    independent certify on a fresh workspace."""
+    from solvers import newton
+
+    problem, _ = three_support_top(nelx=30, nely=12, chi=0.3)
+    ws = Workspace(problem)
+    result = newton.solve(problem, workspace=ws, protocol="continuation")
+    assert result.converged and result.stats["certificate_factorisations"] >= 1
+    assert ws.backend_counters(LLT_BACKEND) == {}
+    independent = certify(problem, result.displacements)
+    assert result.stable is independent.stable is True
+    assert result.certificate.min_eigenvalue == pytest.approx(independent.min_eigenvalue, rel=1e-10)
