@@ -97,13 +97,13 @@ class TangentAssembler:
         if triangle not in TRIANGLES:
             raise ValueError(f"triangle {triangle!r} must be one of {TRIANGLES}")
         m, nf = self.n_bonds, self.n_free
-        free_index = np.full(2 * self.n_particles, -1, dtype=np.int64)
+        free_index = np.full(2 * self.n_particles, -1, dtype=np.int32)  # 32-bit contributions: half the memory
         free_index[self.free_dofs] = np.arange(nf)
         ends = np.stack([2 * self.bonds[:, 0], 2 * self.bonds[:, 0] + 1,
                          2 * self.bonds[:, 1], 2 * self.bonds[:, 1] + 1], axis=1)  # (M, 4) local DOFs
         local = free_index[ends]
         rows, cols, coef, sign = [], [], [], []
-        bond_ids = np.arange(m)
+        bond_ids = np.arange(m, dtype=np.int32 if 3 * m + 1 < 2**31 else np.int64)
         for p in range(4):
             for q in range(4):
                 r, c = local[:, p], local[:, q]
@@ -114,25 +114,32 @@ class TangentAssembler:
                 rows.append(r[keep])
                 cols.append(c[keep])
                 coef.append(component * m + bond_ids[keep])
-                sign.append(np.full(int(keep.sum()), 1.0 if (p < 2) == (q < 2) else -1.0))
-        diag = np.arange(nf)
+                sign.append(np.full(int(keep.sum()), 1 if (p < 2) == (q < 2) else -1, dtype=np.int8))
+        diag = np.arange(nf, dtype=np.int32)
         rows.append(diag)
         cols.append(diag)
-        coef.append(np.full(nf, 3 * m))  # grounding spring slot
-        sign.append(np.ones(nf))
-        rows, cols = np.concatenate(rows), np.concatenate(cols)
-        coef, sign = np.concatenate(coef), np.concatenate(sign)
-        key = cols * nf + rows  # CSC order: by column, then row
+        coef.append(np.full(nf, 3 * m, dtype=bond_ids.dtype))  # grounding spring slot
+        sign.append(np.ones(nf, dtype=np.int8))
+        key = np.concatenate(cols).astype(np.int64) * nf + np.concatenate(rows)  # CSC order: by column, then row
+        del rows, cols  # at 10⁶ particles each contribution array is ~250 MB: keep few alive at once
         order = np.argsort(key, kind="stable")
         key = key[order]
         first = np.r_[True, key[1:] != key[:-1]]
-        slot = np.cumsum(first) - 1  # CSC data position of every contribution
         unique_key = key[first]
+        del key
+        counts = np.diff(np.r_[np.flatnonzero(first), len(first)])  # contributions per CSC data position
+        del first
         indices = (unique_key % nf).astype(np.int32) if nf else np.zeros(0, np.int32)
         col_of = unique_key // nf if nf else np.zeros(0, np.int64)
+        del unique_key
         indptr = np.zeros(nf + 1, dtype=np.int32)
         np.cumsum(np.bincount(col_of, minlength=nf), out=indptr[1:])
-        scatter = sp.csr_matrix((sign[order], (slot, coef[order])), shape=(len(unique_key), 3 * m + 1))
+        # the scatter operator S (data position × bond coefficient), its rows already in order
+        scatter_indptr = np.zeros(len(indices) + 1, dtype=np.int64)
+        np.cumsum(counts, out=scatter_indptr[1:])
+        data = np.concatenate(sign)[order].astype(float)
+        scatter = sp.csr_matrix((data, np.concatenate(coef)[order], scatter_indptr), shape=(len(indices), 3 * m + 1))
+        del order
         scatter.sum_duplicates()
         diagonal_slots = np.flatnonzero(indices == col_of)
         self._patterns[triangle] = (indptr, indices, scatter, diagonal_slots)
