@@ -210,3 +210,29 @@ def test_bad_path_options_are_named():
         newton.solve(problem, warm_start=np.zeros(problem.n_dofs))
     with pytest.raises(ValueError, match=r"warm_path must be \(40, 8\)"):
         newton.solve(problem, warm_path=np.zeros((3, 8)))
+
+
+@pytest.mark.parametrize("case, material", [("three_support_top", "weak"), ("three_support_settlement", "weak")])
+def test_the_optimisers_reported_state_is_its_final_designs_path_from_rest(case, material):
+    """The reported equilibrium (warm-started level by level through the OC run) is the final
+    design's own quasi-static path from rest: same energy, same snaps."""
+    scene = dn.load_case(case, material=material, nelx=30, nely=12)
+    opt = dn.optimize(scene, progress=False, max_steps=6)
+    cold = dn.analyze(scene, chi=opt.chi)
+    assert opt.equilibrium.stats["warm_levels"] > 0  # the reported state was warm-started
+    assert opt.equilibrium.energy == pytest.approx(cold.energy, rel=1e-10)
+    assert len(opt.equilibrium.events) == len(cold.events)
+
+
+@pytest.mark.xfail(strict=True, reason="issue 10: a warm path can settle off the design's own path (README, "
+                                       "'Known limitation')")
+def test_a_warm_path_ends_where_the_designs_own_path_does():
+    """doubly_fixed_beam weak_t at 30 × 11 after 3 OC steps: from rest the path gives U 0.0776812
+    kN·mm at increments 0.025, 0.0125 and 0.00625 alike; the optimiser's warm path (two warm
+    levels failed at λ 0.725, the rest loaded from the warm branch's states) ends 0.4 % higher,
+    0.48 mm away, without a snap on either: another stable state."""
+    scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=30, nely=11)
+    opt = dn.optimize(scene, progress=False, max_steps=3)
+    cold = dn.analyze(scene, chi=opt.chi)
+    assert opt.equilibrium.stable is cold.stable is True
+    assert opt.equilibrium.energy == pytest.approx(cold.energy, rel=1e-10)
