@@ -7,6 +7,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job, 
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
      .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
+     .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the optimiser's warm path against each design's path from rest
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -194,14 +195,34 @@ def _column_in_void():
     return problem.with_kappa(bond_penalty(chi, lat.bonds, scene.optimization.p))
 
 
+def warm(steps: int):
+    """The main job's first OC steps: each design's state as the optimiser reports it (its path
+    warm-started level by level from the previous design's states) against the same design's
+    path from rest (the definition), with the time of each."""
+    scene = main_job_scene()
+    reported = []
+    dn.optimize(scene, progress=False, max_steps=steps,
+                callback=lambda report: reported.append((report.chi.copy(), report.equilibrium)))
+    print(f"main job, first {steps} OC steps: the optimiser's warm path against each design's path from rest")
+    print(f"{'step':>4} {'U warm kN·mm':>14} {'snaps':>5} {'s':>6} {'U from rest':>14} {'snaps':>5} {'s':>6} "
+          f"{'rel. difference':>15}")
+    for step, (chi, result) in enumerate(reported, start=1):
+        t0 = time.perf_counter()
+        cold = dn.analyze(scene, chi=chi, estimate_eigenvalue=False)
+        seconds = time.perf_counter() - t0
+        print(f"{step:>4} {result.energy:14.9f} {len(result.events):>5} {result.seconds:6.1f} {cold.energy:14.9f} "
+              f"{len(cold.events):>5} {seconds:6.1f} {abs(result.energy / cold.energy - 1):15.2e}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts"))
+    parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "warm"))
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
                         help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
     parser.add_argument("--figure", help="rates: write energy and reaction against rate to this PNG")
     parser.add_argument("--design", help="increments: an .npz with a chi array to table instead (see above)")
+    parser.add_argument("--steps", type=int, default=6, help="warm: OC steps of the main job")
     args = parser.parse_args()
     if args.part == "protocols":
         protocols()
@@ -211,6 +232,8 @@ def main():
         settings()
     elif args.part == "shifts":
         shifts()
+    elif args.part == "warm":
+        warm(args.steps)
     else:
         rates(args.solvers, args.slow, args.figure)
 
