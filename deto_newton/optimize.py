@@ -127,7 +127,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         state = load_checkpoint(checkpoint, fingerprint)
     else:
         state = OptimizationState(step=0, chi=validate_design(scene, None), displacements=None, history=[])
-    converged = bool(state.history) and state.history[-1].get("undamped_change", state.history[-1]["max_change"]) < opt.tol
+    resumed = state.history[-1] if state.history else None  # the last step of a resumed run
+    converged = resumed is not None and resumed.get("undamped_change", resumed["max_change"]) < opt.tol
     reason = "converged" if converged else "max-steps"
     started = time.perf_counter()
     result = None
@@ -161,7 +162,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
             alpha *= 0.5
             new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
         change = float(np.max(np.abs(new_chi - state.chi)))
-        undamped = change if alpha == opt.alpha else _undamped_change(state.chi, s_hat, target_volume, opt, move)
+        undamped = _undamped_change(state.chi, s_hat, target_volume, opt, move, alpha, change)
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
         record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
@@ -204,8 +205,12 @@ def _next_alpha(history: list[dict], full_alpha: float) -> float:
     return float(last["alpha"]) if last.get("oscillating") else min(full_alpha, 2.0 * float(last["alpha"]))
 
 
-def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, opt, move: float) -> float:
-    """max |Δχ| of the update with the full damping exponent: the convergence test of a damped step."""
+def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, opt, move: float, alpha: float,
+                     change: float) -> float:
+    """max |Δχ| of the update with the full damping exponent (the convergence test of a damped
+    step); ``change``, the update's own, when it used the full α."""
+    if alpha == opt.alpha:
+        return change
     undamped, _ = oc_update(chi, s_hat, target_volume, alpha=opt.alpha, move=move, chi_min=opt.chi_min)
     return float(np.max(np.abs(undamped - chi)))
 
@@ -241,8 +246,7 @@ def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds
     alpha = float(last.get("alpha", opt.alpha))
     chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
     change = float(np.max(np.abs(chi - state.analysed_chi)))
-    undamped = change if alpha == opt.alpha else _undamped_change(state.analysed_chi, state.s_hat, target_volume,
-                                                                  opt, move)
+    undamped = _undamped_change(state.analysed_chi, state.s_hat, target_volume, opt, move, alpha, change)
     amended = {**last, "max_change": change, "move": move, "undamped_change": undamped,
                "retreats": int(last.get("retreats", 0)) + 1, "seconds": float(last["seconds"]) + failed_seconds}
     return replace(state, chi=chi, history=state.history[:-1] + [amended])

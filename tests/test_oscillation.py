@@ -63,5 +63,7 @@ def test_a_damped_update_is_not_taken_for_convergence():
 
     opt = dn.load_case("cantilever").optimization
     chi, s_hat = np.full(10, 0.5), np.linspace(1.0, 1.5, 10)
-    damped, _ = oc_update(chi, s_hat, 5.0, alpha=MIN_ALPHA_FRACTION * opt.alpha, move=opt.move, chi_min=opt.chi_min)
-    assert np.max(np.abs(damped - chi)) < opt.tol < _undamped_change(chi, s_hat, 5.0, opt, opt.move)
+    alpha = MIN_ALPHA_FRACTION * opt.alpha
+    damped, _ = oc_update(chi, s_hat, 5.0, alpha=alpha, move=opt.move, chi_min=opt.chi_min)
+    change = np.max(np.abs(damped - chi))
+    assert change < opt.tol < _undamped_change(chi, s_hat, 5.0, opt, opt.move, alpha, change)

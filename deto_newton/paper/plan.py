@@ -111,16 +111,21 @@ def top_lattice(plan: PaperPlan) -> tuple[int, int]:
     return tuple(size)
 
 
+def lattice_sizes(plan: PaperPlan) -> list[tuple[int, int]]:
+    """The (nelx, nely) of the lattice sweep: the plan's three_support_top lattice × LATTICE_SCALES."""
+    nelx, nely = top_lattice(plan)
+    return [(round(nelx * k), round(nely * k)) for k in LATTICE_SCALES]
+
+
 def geometry_points(plan: PaperPlan) -> list[GeometryPoint]:
     """The plate and support widths (the uniform design and both base designs, each evaluated
     with lin and weak) and the domain's size (the uniform design: an optimised design belongs
     to its lattice)."""
-    nelx, nely = top_lattice(plan)
     widths = [GeometryPoint(parameter, width, design, material)
               for parameter, values in (("plate", PLATE_WIDTHS_MM), ("supports", SUPPORT_WIDTHS_MM))
               for width in values for design in (None, *TOP_MATERIALS) for material in TOP_MATERIALS]
-    sizes = [GeometryPoint("lattice", (round(nelx * k), round(nely * k)), None, material)
-             for k in LATTICE_SCALES for material in TOP_MATERIALS]
+    sizes = [GeometryPoint("lattice", size, None, material) for size in lattice_sizes(plan)
+             for material in TOP_MATERIALS]
     return widths + sizes
 
 

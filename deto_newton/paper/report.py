@@ -7,13 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..lattice import particle_count
 from ..output import atomic_write, write_history_csv
 from ..plots import plot_force_displacement
 from .findings import Results, all_findings
 from .metrics import (Curve, central_share, load_curve, load_run, mirror_asymmetry, outer_share, scene_of,
                       solid_peak_stress)
 from .plan import (BEAM, GRID_MATERIALS, LATTICE_SCALES, PLATE_WIDTHS_MM, SETTLEMENT, SUPPORT_WIDTHS_MM, TOP,
-                   TOP_MATERIALS, PaperPlan, geometry_points, top_lattice)
+                   TOP_MATERIALS, PaperPlan, geometry_points, lattice_sizes, top_lattice)
 
 CASES = ((TOP, TOP_MATERIALS, "Sec. 3.1, Fig. 3–5"), (SETTLEMENT, GRID_MATERIALS, "Sec. 3.2, Fig. 6–9"),
          (BEAM, GRID_MATERIALS, "Sec. 3.3, Fig. 10–13"))
@@ -89,8 +90,8 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
     return atomic_write(out / "report.md", lambda f: f.write(text))
 
 
-WIDTH_COLUMNS = ((None, "lin", "stiffness_kN_per_mm"), (None, "weak", "peak_kN"), ("lin", "lin", "stiffness_kN_per_mm"),
-                 ("lin", "weak", "peak_kN"), ("weak", "lin", "stiffness_kN_per_mm"), ("weak", "weak", "peak_kN"),
+WIDTH_COLUMNS = ((None, "lin", "stiffness_kN_per_mm"), (None, "weak", "peak_kN"),
+                 ("lin", "lin", "stiffness_kN_per_mm"), ("lin", "weak", "peak_kN"), ("weak", "lin", "stiffness_kN_per_mm"), ("weak", "weak", "peak_kN"),
                  ("weak", "weak", "energy_kN_mm"))
 
 
@@ -122,11 +123,10 @@ def _geometry_section(results: Results, plan: PaperPlan) -> list[str]:
               "this table shows which of the paper's numbers a different domain size could explain.", "",
               "| lattice | particles | lin stiffness (kN/mm) | lin energy (kN·mm) | weak stiffness (kN/mm) | "
               "weak peak (kN) | weak energy (kN·mm) |", "|---|---|---|---|---|---|---|"]
-    for k in LATTICE_SCALES:
-        size = (round(nelx * k), round(nely * k))
+    for size in lattice_sizes(plan):
         lin, weak = (results.geometry.get(("lattice", None, m, size)) for m in TOP_MATERIALS)
-        particles = size[0] * size[1] - size[1] // 2
-        lines.append(f"| {size[0]} × {size[1]} | {particles} | {_value_cell(lin, 'stiffness_kN_per_mm')} | "
+        lines.append(f"| {size[0]} × {size[1]} | {particle_count(*size)} | "
+                     f"{_value_cell(lin, 'stiffness_kN_per_mm')} | "
                      f"{_value_cell(lin, 'energy_kN_mm')} | {_value_cell(weak, 'stiffness_kN_per_mm')} | "
                      f"{_value_cell(weak, 'peak_kN')} | {_value_cell(weak, 'energy_kN_mm')} |")
     return lines + [""]
@@ -156,7 +156,8 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
              f"{scene.lattice.nelx} × {scene.lattice.nely} lattice ({scene.n_particles} particles), "
              f"f = {scene.optimization.f}.", "",
              "| run | OC steps | ended | U_tot (kN·mm) | reaction (kN) | stable | snaps on the final path "
-             "| mass above the centre support | mass in the outer halves | mirror asymmetry mean abs(Δχ) | solid peak von Mises (MPa) | time (s) |",
+             "| mass above the centre support | mass in the outer halves | mirror asymmetry mean abs(Δχ) "
+             "| solid peak von Mises (MPa) | time (s) |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     histories = []
     for run in (r for r in results.runs.values() if r.case == case):

@@ -34,8 +34,9 @@ of the last failed factorisation), linear_solver, warm_start ("none", "used", "f
 restarted cold"), seconds_{assembly, evaluation, factorisation, solve}, criterion,
 residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback,
 certificate_factorisations and certificate_solves (the stability certificates' work, not in
-the result's factorisations / solves), warm_levels (protocol "path": levels started from the warm path), path_states ((levels, 2N),
-protocol "path": the states at the path's load levels, a neighbouring design's warm_path).
+the result's factorisations / solves), warm_levels (protocol "path": levels started from the
+warm path), path_states ((levels, 2N), protocol "path": the states at the path's load
+levels, a neighbouring design's warm_path).
 """
 from __future__ import annotations
 

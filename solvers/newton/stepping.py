@@ -68,8 +68,8 @@ class Session:
                            atol=default_atol(problem) if opts.atol is None else float(opts.atol))
         self.path = PathRecorder(problem, path_points) if trace_path else None
         self.extras = {"warm_start": "none"}
-        self.shared_certificate_work = {"factorisations": 0, "solves": 0, "failed_factorisations": 0}  # final
-        # certificates made on Newton's backend (see certify)
+        # the work of final certificates made on Newton's backend (see certify)
+        self.shared_certificate_work = {"factorisations": 0, "solves": 0, "failed_factorisations": 0}
 
     def certify(self, u, estimate_eigenvalue: bool | None = None, final: bool = False) -> StabilityCertificate:
         """Stability certificate of state ``u`` (the workspace keeps its symbolic analyses).
