@@ -53,3 +53,19 @@ def analyze(scene: Scene, chi=None, solver: str = "newton", trace_path: bool = F
     ``solvers.quickmin.solve``); ``trace_path=True`` records the force–displacement curve.
     """
     return analyze_problem(equilibrium_problem(scene, chi), scene, solver=solver, trace_path=trace_path, **options)
+
+
+def stability_label(stable: bool | None) -> str:
+    """What a stability verdict says: "certified stable", "UNSTABLE" or "stability not checked"."""
+    return {True: "certified stable", False: "UNSTABLE", None: "stability not checked"}[stable]
+
+
+def describe_equilibrium(result: EquilibriumResult) -> str:
+    """Which state this is: protocol, stability, snaps, and how it ended when not converged at the full load."""
+    text = f"{result.protocol or 'unknown protocol'}, {stability_label(result.stable)}, {len(result.events)} snap(s)"
+    load = float(result.stats.get("load_factor", 1.0))
+    if load < 1.0:
+        text += f"; NOT at the full load: load factor {load:.4g} ({result.reason})"
+    elif not result.converged:
+        text += f"; not converged ({result.reason})"
+    return text

@@ -14,7 +14,7 @@ import cases
 
 from solvers.registry import solver_names
 
-from .analysis import analyze, solver_spec
+from .analysis import analyze, describe_equilibrium, solver_spec
 from .errors import SceneError
 from .oc import OptimalityCriteriaError
 from .optimize import optimize
@@ -24,16 +24,6 @@ from .potentials import potential_names
 from .run_output import PATH_POINTS, fallback_steps, force_displacement, write_run, write_step_dump
 from .scene import load_case
 from . import paper, study, sweep
-
-
-def describe_equilibrium(result) -> str:
-    """Which state this is: protocol, stability, snaps, and the load reached when it is not the full load."""
-    stable = {True: "certified stable", False: "UNSTABLE", None: "stability not checked"}[result.stable]
-    text = f"{result.protocol or 'unknown protocol'}, {stable}, {len(result.events)} snap(s)"
-    load = float(result.stats.get("load_factor", 1.0))
-    if not result.converged or load < 1.0:
-        text += f"; NOT at the full load: load factor {load:.4g} ({result.reason})"
-    return text
 
 
 def _fallback_text(opt) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 
 from solvers.result import EquilibriumResult
 
-from ..analysis import analyze
+from ..analysis import analyze, describe_equilibrium
 from ..scene import Scene, validate_design
 from .plans import Setting
 from .progress import progress
@@ -49,12 +49,6 @@ def relative(value: float, reference: float) -> float:
     return abs(value - reference) / scale
 
 
-def describe(result: EquilibriumResult) -> str:
-    """Protocol, certificate and reason of a state, for progress lines and the summary."""
-    stable = {True: "stable", False: "UNSTABLE", None: "not certified"}[result.stable]
-    return f"{result.protocol}, {stable}, {len(result.events)} snap(s), {result.reason}"
-
-
 def reference_state(scene: Scene, design: str, chi, options: dict, check: dict | None = None,
                     log=sys.stderr) -> Reference:
     """The quasi-static path of design ``chi`` at the reference options (and at ``check``)."""
@@ -62,14 +56,14 @@ def reference_state(scene: Scene, design: str, chi, options: dict, check: dict |
     settings = {"protocol": "path", "certify": True, "estimate_eigenvalue": True, **options}
     result = analyze(scene, chi, solver="newton", **settings)
     progress(log, f"reference {design}: U {result.energy:.12g} kN·mm, R {result.reaction:.9g} kN, "
-                   f"{describe(result)}, {result.seconds:.1f} s")
+                   f"{describe_equilibrium(result)}, {result.seconds:.1f} s")
     if not result.converged:
         raise RuntimeError(f"the reference of the {design} design did not converge ({result.reason}); "
                            f"no errors can be measured against it")
     finer = None
     if check is not None:
         finer = analyze(scene, chi, solver="newton", **{**settings, **check})
-        progress(log, f"reference check {design} {check}: U {finer.energy:.12g} kN·mm, {describe(finer)}")
+        progress(log, f"reference check {design} {check}: U {finer.energy:.12g} kN·mm, {describe_equilibrium(finer)}")
     return Reference(design, chi, result, settings, finer)
 
 
@@ -136,7 +130,7 @@ def sweep(scene: Scene, ref: Reference, settings, log=sys.stderr) -> list[dict]:
         branch = {True: "same branch", False: "OTHER branch", None: "branch unknown (polish failed)"}[row["same_branch"]]
         progress(log, f"[{ref.design} {k}/{len(settings)}] {setting.label}: {result.seconds:.3g} s, "
                        f"dU/U {row['energy_error']:.2e}, dR/R {row['reaction_error']:.2e}, {branch}, "
-                       f"{describe(result)}")
+                       f"{describe_equilibrium(result)}")
     return rows
 
 

@@ -14,12 +14,11 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..analysis import analyze
+from ..analysis import analyze, describe_equilibrium
 from ..optimize import optimize
 from ..plots import plot_design, plot_force_displacement
 from ..run_output import design_stresses, force_displacement
 from ..scene import Scene
-from .accuracy import describe
 from .progress import progress
 
 
@@ -94,15 +93,15 @@ def effect_rows(scene: Scene, repeats: int = 3, steps: int = 3, log=sys.stderr) 
     timed_analysis(scene, ({}, {}), 1)  # the first analysis of a process also pays for imports and caches
     base_seconds, base = timed_analysis(scene, ({}, {}), repeats)
     step = step_seconds(scene, steps)
-    progress(log, f"effects: default analysis {base_seconds:.3f} s ({describe(base)}), "
+    progress(log, f"effects: default analysis {base_seconds:.3f} s ({describe_equilibrium(base)}), "
                   f"optimisation step {step:.3f} s")
     rows = []
     for effect in effects_of(scene):
         with_s, with_res = timed_analysis(scene, effect.with_effect, repeats)
         without_s, without_res = timed_analysis(scene, effect.without, repeats)
         rows.append(_row(effect.name, with_s, without_s, base_seconds, step, with_res, without_res))
-        progress(log, f"effects: {effect.name}: {with_s:.3f} s with ({describe(with_res)}), "
-                      f"{without_s:.3f} s without ({describe(without_res)})")
+        progress(log, f"effects: {effect.name}: {with_s:.3f} s with ({describe_equilibrium(with_res)}), "
+                      f"{without_s:.3f} s without ({describe_equilibrium(without_res)})")
     for name, extra in zip(("virial and von Mises stresses (computed / not)",
                             "figures: design and force-displacement (drawn / not)"),
                            output_seconds(scene, base, repeats)):

@@ -12,10 +12,9 @@ import sys
 
 import numpy as np
 
-from ..analysis import analyze
+from ..analysis import analyze, describe_equilibrium
 from ..optimize import optimize
 from ..scene import Scene
-from .accuracy import describe
 from .progress import progress
 
 SOLID = 0.5  # χ above this: solid; below: void (for the fraction of particles that flip)
@@ -58,7 +57,7 @@ def optimisation_runs(scene: Scene, settings, max_steps: int, reference_options:
             "reference_protocol": again.protocol,
         })
         progress(log, f"[optimisation {k}/{len(settings)}] {setting.label}: {len(opt.history)} steps "
-                      f"({opt.reason}) in {opt.seconds:.1f} s, U {eq.energy:.6g} kN·mm ({describe(eq)}), "
+                      f"({opt.reason}) in {opt.seconds:.1f} s, U {eq.energy:.6g} kN·mm ({describe_equilibrium(eq)}), "
                       f"mean |dchi| {mean_change:.3g}, flipped {flipped:.3f}, U on the reference path "
-                      f"{again.energy:.6g} ({describe(again)})")
+                      f"{again.energy:.6g} ({describe_equilibrium(again)})")
     return rows

@@ -9,7 +9,8 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import NullFormatter
 
 from ..output import atomic_write, package_versions, write_history_csv
-from .accuracy import BRANCH_RTOL, POLISH_RTOL, describe, relative
+from ..analysis import describe_equilibrium, stability_label
+from .accuracy import BRANCH_RTOL, POLISH_RTOL, relative
 from .fronts import ERRORS, pareto_front, times_to_reach
 from .optimisation import SOLID
 
@@ -102,8 +103,7 @@ def _num(value, digits: int = 3) -> str:
 
 
 def _state(row: dict) -> str:
-    stable = {True: "stable", False: "UNSTABLE", None: "not certified"}[row["stable"]]
-    return f"{row['protocol']}, {stable}"
+    return f"{row['protocol']}, {stability_label(row['stable'])}"
 
 
 def _table(header: list[str], lines: list[list]) -> list[str]:
@@ -160,7 +160,7 @@ def accuracy_summary(study, command: str) -> str:
               plan.reference_check else "Not checked against a finer increment (quick plan)."), ""]
     out += _table(["design", "U kN·mm", "reaction kN", "state", "snaps", "min eigenvalue kN/mm", "finer increment",
                    "time s"],
-                  [[ref.design, f"{ref.result.energy:.10g}", f"{ref.result.reaction:.8g}", describe(ref.result),
+                  [[ref.design, f"{ref.result.energy:.10g}", f"{ref.result.reaction:.8g}", describe_equilibrium(ref.result),
                     len(ref.result.events), ref.result.min_eigenvalue, ref.increment_change, ref.result.seconds]
                    for ref in study.references])
     out += ["", "## Headline: time to reach an accuracy, damped dynamics ÷ Newton", "",

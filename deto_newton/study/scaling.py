@@ -5,9 +5,9 @@ import sys
 
 import numpy as np
 
-from ..analysis import analyze
+from ..analysis import analyze, describe_equilibrium
 from ..scene import Scene
-from .accuracy import describe, relative
+from .accuracy import relative
 from .progress import progress
 
 
@@ -33,7 +33,7 @@ def scaling_runs(scene: Scene, sizes, settings, log=sys.stderr) -> list[dict]:
                 "energy_difference_to_newton": None if newton_energy is None else relative(res.energy, newton_energy),
             })
             progress(log, f"[scaling N={n}] {setting.label}: {res.seconds:.3g} s, U {res.energy:.9g} kN·mm, "
-                          f"{describe(res)}")
+                          f"{describe_equilibrium(res)}")
     return rows
 
 
