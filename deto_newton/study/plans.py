@@ -76,14 +76,14 @@ FULL = AccuracyPlan(
     optimisation=(NEWTON_DEFAULT, Setting.of("newton", protocol="continuation"),
                   FIRE_TABLE2, Setting.of("fire", etol=1e-8, rate=4e-4),
                   QUICKMIN_TABLE2, Setting.of("quickmin", etol=1e-8, rate=4e-4)),
-    scaling_sizes=((45, 15), (90, 30), (180, 60), (300, 100)),
-    scaling=((NEWTON_DEFAULT, 30_000), (FIRE_TABLE2, 11_000), (QUICKMIN_TABLE2, 3_000)),
-    note=("Sized to take about 15 minutes on 2 idle cores: quick-min (about 40 s per analysis at 2,685 "
+    scaling_sizes=((45, 15), (90, 30), (180, 60), (300, 100), (520, 173), (900, 300)),
+    scaling=((NEWTON_DEFAULT, 300_000), (FIRE_TABLE2, 90_000), (QUICKMIN_TABLE2, 11_000)),
+    note=("Sized to take well under an hour on 2 cores: quick-min (about 40 s per analysis at 2,685 "
           "particles, whatever its etol: the ramp is 200,000 steps) runs at Table 2 and at half its rate only; "
           "FIRE's etol sweep is 1e-4, 1e-8, 1e-10; the optimisation level stops at 10 OC steps on a 30 × 10 "
-          "copy of the scene (a damped-dynamics OC step there takes 2–7 s); scaling goes to about "
-          "30,000 particles for Newton, 11,000 for FIRE and 3,000 for quick-min (benchmarks/bench_newton.py "
-          "covers Newton to 269,850 with the full-load continuation)."),
+          "copy of the scene (a damped-dynamics OC step there takes 2–7 s); the scaling level runs Newton up to "
+          "about 270,000 particles, FIRE up to about 90,000 and quick-min up to about 11,000, where one analysis "
+          "of each takes a few minutes."),
 )
 
 QUICK = AccuracyPlan(
