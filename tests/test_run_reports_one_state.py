@@ -45,3 +45,23 @@ def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary
     assert summary["fallback_steps"] == [1, 2]
     history = read_history_csv(out / "history.csv")
     assert [row["protocol"] for row in history] == ["path + fire fallback"] * 2
+
+
+def test_a_state_short_of_the_load_or_unconverged_says_so_in_its_description():
+    """A damped run stopped by its step cap after its ramp is not converged, but at the full load; one
+    stopped halfway up the ramp is short of the load; an unchecked state says it was not checked, while a
+    linear solve is certified by its own successful Cholesky factorisation even with certify=False."""
+    from deto_newton.analysis import analyze, describe_equilibrium
+    from deto_newton.scene import load_case
+
+    scene = load_case("cantilever", nelx=12, nely=4)
+    ramped = analyze(scene, None, solver="fire")
+    capped = analyze(scene, None, solver="fire", max_steps=ramped.stats["ramp_steps"] + 20)
+    assert capped.reason == "max-steps" and capped.stats["load_factor"] == 1.0
+    text = describe_equilibrium(capped)
+    assert "not converged (max-steps)" in text and "NOT at the full load" not in text
+    short = analyze(scene, None, solver="fire", max_steps=ramped.stats["ramp_steps"] // 2, certify=False)
+    assert describe_equilibrium(short) == (f"ramp, stability not checked, 0 snap(s); NOT at the full load: "
+                                           f"load factor {short.stats['load_factor']:.4g} (max-steps)")
+    full = analyze(scene, None, solver="newton", certify=False)  # lin, small strain: one LLᵀ proves it
+    assert describe_equilibrium(full).startswith("linear, certified stable, 0 snap(s)")
