@@ -1,4 +1,5 @@
 """`deto study`: the quick plans on a tiny lattice, and the facts their summaries state (no timings)."""
+import io
 import math
 
 import pytest
@@ -83,6 +84,20 @@ def test_optimisation_level_and_scaling_rows(accuracy):
     scaling = section(rows, "scaling")
     assert len({r["n_particles"] for r in scaling}) == 2
     assert "Fitted exponents (time ∝ N^b): newton: b = " in accuracy[1]
+
+
+def test_scaling_stops_a_solver_whose_next_size_is_predicted_over_the_budget():
+    """FIRE's first analysis (thousands of steps) predicts more than 0.05 s at the next size: it stops
+    after one size, saying why; Newton (linear, small strain: one factorisation, milliseconds) goes on."""
+    from deto_newton.study.plans import FIRE_TABLE2, NEWTON_DEFAULT
+    from deto_newton.study.scaling import scaling_runs
+
+    scene = dn.load_case("cantilever")
+    rows, skipped = scaling_runs(scene, ((12, 4), (18, 6)), ((NEWTON_DEFAULT, 10**6), (FIRE_TABLE2, 10**6)),
+                                 budget_s=0.05, log=io.StringIO())
+    assert [(r["solver"], r["n_particles"]) for r in rows] == [("newton", 46), ("fire", 46), ("newton", 105)]
+    assert skipped == [f"fire etol=1e-08 rate=0.0001: stopped before N = 105 ({rows[1]['seconds']:.0f} s at "
+                       f"N = 46 predicts more than the plan's 0.05 s)"]
 
 
 def test_pareto_front_and_time_to_reach():

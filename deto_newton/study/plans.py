@@ -56,6 +56,7 @@ class AccuracyPlan:
     optimisation: tuple  # Settings of the optimisation level; the first is the reference design
     scaling_sizes: tuple  # ((nelx, nely), ...)
     scaling: tuple  # ((Setting, largest N it runs at), ...)
+    scaling_budget_s: float  # a setting stops where its last time × the N ratio predicts more than this
     note: str = ""  # what the plan leaves out to fit its time, for the summary
 
 
@@ -77,13 +78,14 @@ FULL = AccuracyPlan(
                   FIRE_TABLE2, Setting.of("fire", etol=1e-8, rate=4e-4),
                   QUICKMIN_TABLE2, Setting.of("quickmin", etol=1e-8, rate=4e-4)),
     scaling_sizes=((45, 15), (90, 30), (180, 60), (300, 100), (520, 173), (900, 300)),
-    scaling=((NEWTON_DEFAULT, 300_000), (FIRE_TABLE2, 90_000), (QUICKMIN_TABLE2, 11_000)),
+    scaling=((NEWTON_DEFAULT, 300_000), (FIRE_TABLE2, 300_000), (QUICKMIN_TABLE2, 300_000)),
+    scaling_budget_s=300.0,
     note=("Sized to take well under an hour on 2 cores: quick-min (about 40 s per analysis at 2,685 "
           "particles, whatever its etol: the ramp is 200,000 steps) runs at Table 2 and at half its rate only; "
           "FIRE's etol sweep is 1e-4, 1e-8, 1e-10; the optimisation level stops at 10 OC steps on a 30 × 10 "
-          "copy of the scene (a damped-dynamics OC step there takes 2–7 s); the scaling level runs Newton up to "
-          "about 270,000 particles, FIRE up to about 90,000 and quick-min up to about 11,000, where one analysis "
-          "of each takes a few minutes."),
+          "copy of the scene (a damped-dynamics OC step there takes 2–7 s); the scaling level runs every solver "
+          "up to 269,850 particles and stops a solver at the first size where its last analysis, scaled by the "
+          "ratio of particle counts, predicts more than 5 minutes."),
 )
 
 QUICK = AccuracyPlan(
@@ -98,6 +100,7 @@ QUICK = AccuracyPlan(
     optimisation=(NEWTON_DEFAULT, FIRE_TABLE2, QUICKMIN_TABLE2),
     scaling_sizes=((24, 8), (45, 15)),
     scaling=((NEWTON_DEFAULT, 1_000), (FIRE_TABLE2, 1_000)),
+    scaling_budget_s=60.0,
     note="The quick plan: a few settings per solver, no finer-increment check of the reference, small sizes.",
 )
 

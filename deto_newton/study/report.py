@@ -216,6 +216,7 @@ def accuracy_summary(study, command: str) -> str:
     out += _table(["N", "setting", "time s", "iterations / steps", "dU/U vs newton", "state"],
                   [[r["n_particles"], r["setting"], r["seconds"], r["iterations"], r["energy_difference_to_newton"],
                     _state(r)] for r in study.scaling])
+    out += [""] + [f"- {sentence}" for sentence in study.scaling_skipped]
     out += ["", "Fitted exponents (time ∝ N^b): "
             + ", ".join(f"{label}: b = {b:.2f}" for label, b in study.exponents.items()), "",
             "Files: `runs.csv` (every run, all columns), `error_vs_time.png`, `scaling.png`.", ""]
