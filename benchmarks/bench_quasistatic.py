@@ -1,13 +1,13 @@
 """The quasi-static path: what it costs against the full-load continuation, how fine its increments
 must be, and how damped dynamics approach it as the ramp slows.
 
-Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job, both protocols (~2 min)
+Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: continuation, warm path, path (~10 min)
      .venv/bin/python benchmarks/bench_quasistatic.py increments    # path increment convergence (~3 min)
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
      .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
-     .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the optimiser's warm path against each design's path from rest
+     .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # optimisation.warm_path against each design's path from rest
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -43,23 +43,32 @@ def describe(result) -> str:
             f"{result.reason}  snaps: {snaps}")
 
 
+PROTOCOLS = {  # label: (Newton protocol, optimization.warm_path)
+    "continuation": ("continuation", False),
+    "warm path": ("path", True),
+    "path": ("path", False),  # the default: every design's own path from rest
+}
+
+
 def protocols():
     scene = main_job_scene()
     print(f"main job ({scene.lattice.n_particles} particles, weak): the optimisation with each protocol")
     print(f"{'protocol':>13} {'steps':>6} {'reason':>10} {'time s':>8} {'U_final kN·mm':>15} {'R kN':>9} "
-          f"{'stable':>6} {'snaps':>5} {'slowest step':>22}")
+          f"{'stable':>6} {'snaps':>5} {'fallback':>8} {'slowest step':>22}")
     times = {}
-    for protocol in ("continuation", "path"):
+    for label, (protocol, warm_path) in PROTOCOLS.items():
         t0 = time.perf_counter()
-        opt = dn.optimize(scene, progress=False, protocol=protocol)
-        times[protocol] = time.perf_counter() - t0
+        opt = dn.optimize(scene.with_overrides(warm_path=warm_path), progress=False, protocol=protocol)
+        times[label] = time.perf_counter() - t0
         eq, seconds = opt.equilibrium, [r["seconds"] for r in opt.history]
         k = int(np.argmax(seconds))
         slowest = f"{k + 1}: {seconds[k]:.2f} s, {opt.history[k]['iterations']} it"
-        print(f"{protocol:>13} {len(opt.history):>6} {opt.reason:>10} {times[protocol]:8.1f} {eq.energy:15.9f} "
-              f"{eq.reaction:9.5f} {str(eq.stable):>6} {sum(r['snaps'] for r in opt.history):>5} "
+        fallback = sum("fallback" in str(r["protocol"]) for r in opt.history)
+        print(f"{label:>13} {len(opt.history):>6} {opt.reason:>10} {times[label]:8.1f} {eq.energy:15.9f} "
+              f"{eq.reaction:9.5f} {str(eq.stable):>6} {sum(r['snaps'] for r in opt.history):>5} {fallback:>8} "
               f"{slowest:>22}", flush=True)
-    print(f"path / continuation time: {times['path'] / times['continuation']:.1f}")
+    print(f"time / continuation: warm path {times['warm path'] / times['continuation']:.1f}, "
+          f"path {times['path'] / times['continuation']:.1f}")
 
 
 def convergence_table(label: str, analyse, increments) -> None:
@@ -201,7 +210,7 @@ def warm(steps: int):
     path from rest (the definition), with the time of each."""
     scene = main_job_scene()
     reported = []
-    dn.optimize(scene, progress=False, max_steps=steps,
+    dn.optimize(scene.with_overrides(warm_path=True), progress=False, max_steps=steps,
                 callback=lambda report: reported.append((report.chi.copy(), report.equilibrium)))
     print(f"main job, first {steps} OC steps: the optimiser's warm path against each design's path from rest")
     print(f"{'step':>4} {'U warm kN·mm':>14} {'snaps':>5} {'s':>6} {'U from rest':>14} {'snaps':>5} {'s':>6} "

@@ -86,11 +86,12 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     """Optimise the scene's design by the OC method of the paper (Eq. 5–7).
 
     Each step solves the equilibrium of the current design with ``solver``, computes
-    sensitivities, filters them and updates χ. Newton follows the quasi-static path
-    (protocol "path"), each load level warm-started from the previous design's state at the
-    same level; with protocol "continuation" it starts at full load from the previous
-    design's state. ``warm_start=False`` solves every design from rest; damped dynamics
-    always restart from the undeformed state, as in the paper. ``callback(report)`` is called after every step with a
+    sensitivities, filters them and updates χ. Newton follows each design's quasi-static path
+    from rest (protocol "path"; with ``optimization.warm_path`` each load level starts from
+    the previous design's state at that level instead); with protocol "continuation" it
+    starts at full load from the previous design's state. ``warm_start=False`` solves every
+    design from rest whatever the protocol; damped dynamics always restart from the undeformed
+    state, as in the paper. ``callback(report)`` is called after every step with a
     :class:`OptimizationStep` (the history record, the analysed design and its equilibrium). With
     ``checkpoint`` the state is saved atomically after every step; ``resume=True``
     continues from it and ends with exactly the history of an uninterrupted run
@@ -138,7 +139,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         analysed_chi = state.chi
         problem = equilibrium_problem(scene, analysed_chi)
         result = analyze_problem(problem, scene, solver=spec.name, workspace=workspace,
-                                 **_warm(state, warm_start, protocol), **_step_options(solver_options))
+                                 **_warm(state, warm_start, protocol, opt.warm_path), **_step_options(solver_options))
         if not result.converged:
             retreated = _retreat(state, target_volume, opt, time.perf_counter() - t0)
             if retreated is None:
@@ -166,7 +167,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
         record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
-                                  history=state.history + [record], path_states=result.stats.get("path_states"),
+                                  history=state.history + [record],
+                                  path_states=result.stats.get("path_states") if opt.warm_path else None,
                                   analysed_chi=analysed_chi, s_hat=s_hat)
         if checkpoint is not None:
             save_checkpoint(checkpoint, state, fingerprint)
@@ -181,7 +183,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         # the final design's equilibrium, reached as every step's was (damped dynamics ramp from
         # rest and record their path on the way; Newton's curve is traced separately, see run_output)
         final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=spec.name, workspace=workspace,
-                                trace_path=protocol != "continuation", **_warm(state, warm_start, protocol),
+                                trace_path=protocol != "continuation", **_warm(state, warm_start, protocol, opt.warm_path),
                                 **solver_options)
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
@@ -252,12 +254,13 @@ def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds
     return replace(state, chi=chi, history=state.history[:-1] + [amended])
 
 
-def _warm(state: OptimizationState, enabled: bool, protocol: str) -> dict:
-    """The warm start the protocol takes from the previous step's equilibrium (none for damped dynamics)."""
+def _warm(state: OptimizationState, enabled: bool, protocol: str, warm_path: bool) -> dict:
+    """The warm start the protocol takes from the previous step's equilibrium (none for damped
+    dynamics; none for the path unless ``warm_path``: the definition loads every design from rest)."""
     if not enabled:
         return {}
     if protocol == "path":
-        return {"warm_path": state.path_states}
+        return {"warm_path": state.path_states} if warm_path else {}
     if protocol == "continuation":
         return {"warm_start": state.displacements}
     return {}

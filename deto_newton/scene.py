@@ -13,7 +13,9 @@ TOML schema (every key but the marked ones has a default)::
     [lattice]       nelx*, nely*, diameter_mm = 1.0
     [material]      potential* (lin, weak, weak_t, weak_c, stiff), k0 = 100.0 kN/mm, a = 400.0 1/mm
     [optimization]  f*, p = 2, chi_min = 1e-3, move = 0.1, tol = 0.004, max_steps = 200,
-                    r_min = 1.1 mm, beta = 1, alpha = 0.5, filter = true, initial_chi (uniform, default f)
+                    r_min = 1.1 mm, beta = 1, alpha = 0.5, filter = true, initial_chi (uniform, default f),
+                    warm_path = false (Newton's path: each design loaded from rest, or level by level
+                    from the previous design's states: faster, but a snapping design can end elsewhere)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
@@ -86,7 +88,7 @@ SHORTCUTS = {  # load_case / with_overrides keyword -> dotted TOML key
     "nelx": "lattice.nelx", "nely": "lattice.nely",
     "diameter": "lattice.diameter_mm", "diameter_mm": "lattice.diameter_mm",
     **{k: f"optimization.{k}" for k in ("f", "p", "chi_min", "move", "tol", "max_steps", "r_min", "beta",
-                                        "alpha", "filter")},
+                                        "alpha", "filter", "warm_path")},
     "geometric_nonlinearity": "physics.geometric_nonlinearity", "grounding": "physics.grounding",
     "mass_mg": "physics.mass_mg",
     "solver": "solver.name", "name": "name", "description": "description",
@@ -114,6 +116,10 @@ class OptimizationSettings:
     beta: float = 1.0  # filter exponent
     alpha: float = 0.5  # OC damping exponent
     filter: bool = True
+    # Newton's path protocol: False loads each design from rest (its own quasi-static path, the
+    # definition); True starts each level from the previous design's state at that level (README,
+    # "Which equilibrium": faster, but where designs snap differently it can end in another state)
+    warm_path: bool = False
 
 
 @dataclass(frozen=True)
@@ -253,7 +259,7 @@ def load_case(name_or_path: str | PathLike, **overrides) -> Scene:
 
     Overrides: ``material`` (potential name), ``k0``, ``a``, ``nelx``, ``nely``, ``diameter``,
     ``f``, ``p``, ``chi_min``, ``move``, ``tol``, ``max_steps``, ``r_min``, ``beta``, ``alpha``,
-    ``filter``, ``geometric_nonlinearity``, ``grounding``, ``mass_mg``, ``solver``,
+    ``filter``, ``warm_path``, ``geometric_nonlinearity``, ``grounding``, ``mass_mg``, ``solver``,
     ``initial_chi`` (a number or an (N,) array), and any TOML key in dotted form
     (``**{"optimization.f": 0.35, "solver.fire.dt": 0.01, "imposed.1.value": -0.8}``; tables of
     an array counted from 1). A string value for a non-string key is read as a TOML value
