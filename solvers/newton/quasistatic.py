@@ -10,7 +10,8 @@ first unstable load factor the structure leaves its branch along the mode of the
 eigenvalue (the direction that lowers Π; + on a tie, so a symmetric scene chooses
 deterministically) and is minimised at fixed load into the stable state it falls into,
 recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a neighbouring
-design at the same levels, as the optimiser keeps them) starts each level close to its answer;
+design at the same levels) starts each level close to its answer, but where the designs snap
+differently it can converge into another stable state than the path from rest;
 after WARM_FAILURES levels in a row whose warm start failed, the rest loads from its own states.
 Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). A fall
 (after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
