@@ -1,13 +1,13 @@
 """The quasi-static path: what it costs against the full-load continuation, how fine its increments
 must be, and how damped dynamics approach it as the ramp slows.
 
-Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: continuation, warm path, path (~10 min)
+Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: continuation, path, every design from rest (~25 min)
      .venv/bin/python benchmarks/bench_quasistatic.py increments    # path increment convergence (~3 min)
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
      .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
-     .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # optimisation.warm_path against each design's path from rest
+     .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -45,8 +45,8 @@ def describe(result) -> str:
 
 PROTOCOLS = {  # label: (Newton protocol, optimization.warm_path)
     "continuation": ("continuation", False),
-    "warm path": ("path", True),
-    "path": ("path", False),  # the default: every design's own path from rest
+    "path": ("path", True),  # the default: warm-started steps, the final design from rest
+    "from rest": ("path", False),  # every design from rest
 }
 
 
@@ -67,8 +67,8 @@ def protocols():
         print(f"{label:>13} {len(opt.history):>6} {opt.reason:>10} {times[label]:8.1f} {eq.energy:15.9f} "
               f"{eq.reaction:9.5f} {str(eq.stable):>6} {sum(r['snaps'] for r in opt.history):>5} {fallback:>8} "
               f"{slowest:>22}", flush=True)
-    print(f"time / continuation: warm path {times['warm path'] / times['continuation']:.1f}, "
-          f"path {times['path'] / times['continuation']:.1f}")
+    print(f"time / continuation: path {times['path'] / times['continuation']:.1f}, "
+          f"from rest {times['from rest'] / times['continuation']:.1f}")
 
 
 def convergence_table(label: str, analyse, increments) -> None:
@@ -210,7 +210,7 @@ def warm(steps: int):
     path from rest (the definition), with the time of each."""
     scene = main_job_scene()
     reported = []
-    dn.optimize(scene.with_overrides(warm_path=True), progress=False, max_steps=steps,
+    dn.optimize(scene, progress=False, max_steps=steps,
                 callback=lambda report: reported.append((report.chi.copy(), report.equilibrium)))
     print(f"main job, first {steps} OC steps: the optimiser's warm path against each design's path from rest")
     print(f"{'step':>4} {'U warm kN·mm':>14} {'snaps':>5} {'s':>6} {'U from rest':>14} {'snaps':>5} {'s':>6} "

@@ -86,12 +86,14 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     """Optimise the scene's design by the OC method of the paper (Eq. 5–7).
 
     Each step solves the equilibrium of the current design with ``solver``, computes
-    sensitivities, filters them and updates χ. Newton follows each design's quasi-static path
-    from rest (protocol "path"; with ``optimization.warm_path`` each load level starts from
-    the previous design's state at that level instead); with protocol "continuation" it
-    starts at full load from the previous design's state. ``warm_start=False`` solves every
-    design from rest whatever the protocol; damped dynamics always restart from the undeformed
-    state, as in the paper. ``callback(report)`` is called after every step with a
+    sensitivities, filters them and updates χ. Newton follows the quasi-static path (protocol
+    "path"): with ``optimization.warm_path`` (the default) each step's load levels start from
+    the previous design's states at the same levels, and the final design, the one reported,
+    is loaded from rest (its own path: the definition; a warm path can end elsewhere where
+    designs snap differently); without it every design is loaded from rest. With protocol
+    "continuation" Newton starts at full load from the previous design's state.
+    ``warm_start=False`` solves every design from rest whatever the protocol; damped dynamics
+    always restart from the undeformed state, as in the paper. ``callback(report)`` is called after every step with a
     :class:`OptimizationStep` (the history record, the analysed design and its equilibrium). With
     ``checkpoint`` the state is saved atomically after every step; ``resume=True``
     continues from it and ends with exactly the history of an uninterrupted run
@@ -183,7 +185,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         # the final design's equilibrium, reached as every step's was (damped dynamics ramp from
         # rest and record their path on the way; Newton's curve is traced separately, see run_output)
         final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=spec.name, workspace=workspace,
-                                trace_path=protocol != "continuation", **_warm(state, warm_start, protocol, opt.warm_path),
+                                trace_path=protocol != "continuation",
+                                **_warm(state, warm_start, protocol, warm_path=False),
                                 **solver_options)
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
@@ -256,7 +259,7 @@ def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds
 
 def _warm(state: OptimizationState, enabled: bool, protocol: str, warm_path: bool) -> dict:
     """The warm start the protocol takes from the previous step's equilibrium (none for damped
-    dynamics; none for the path unless ``warm_path``: the definition loads every design from rest)."""
+    dynamics; for the path, the previous design's level states only if ``warm_path``)."""
     if not enabled:
         return {}
     if protocol == "path":

@@ -14,8 +14,8 @@ TOML schema (every key but the marked ones has a default)::
     [material]      potential* (lin, weak, weak_t, weak_c, stiff), k0 = 100.0 kN/mm, a = 400.0 1/mm
     [optimization]  f*, p = 2, chi_min = 1e-3, move = 0.1, tol = 0.004, max_steps = 200,
                     r_min = 1.1 mm, beta = 1, alpha = 0.5, filter = true, initial_chi (uniform, default f),
-                    warm_path = false (Newton's path: each design loaded from rest, or level by level
-                    from the previous design's states: faster, but a snapping design can end elsewhere)
+                    warm_path = true (Newton's path: each OC step's levels from the previous design's
+                    states, the reported final design from rest; false: every design from rest)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
@@ -116,10 +116,11 @@ class OptimizationSettings:
     beta: float = 1.0  # filter exponent
     alpha: float = 0.5  # OC damping exponent
     filter: bool = True
-    # Newton's path protocol: False loads each design from rest (its own quasi-static path, the
-    # definition); True starts each level from the previous design's state at that level (README,
-    # "Which equilibrium": faster, but where designs snap differently it can end in another state)
-    warm_path: bool = False
+    # Newton's path protocol: True starts each OC step's levels from the previous design's states
+    # (fast; where designs snap differently a step can end in another stable state than its own
+    # path, README "Which equilibrium") and loads the final, reported design from rest; False
+    # loads every design from rest (each step's state is the definition's; several times slower)
+    warm_path: bool = True
 
 
 @dataclass(frozen=True)

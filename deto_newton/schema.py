@@ -57,7 +57,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "beta": _Key("float", 1.0, valid=lambda v: v >= 0, reason="must be >= 0"),
         "alpha": _Key("float", 0.5, **_positive()),
         "filter": _Key("bool", True),
-        "warm_path": _Key("bool", False),
+        "warm_path": _Key("bool", True),
         "initial_chi": _Key("float", None),  # checked against chi_min below
     },
     "physics": {

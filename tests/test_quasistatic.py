@@ -214,42 +214,33 @@ def test_bad_path_options_are_named():
 
 @pytest.mark.parametrize("case, material", [("three_support_top", "weak"), ("three_support_settlement", "weak")])
 def test_the_optimisers_reported_state_is_its_final_designs_path_from_rest(case, material):
-    """By default every design is loaded from rest (no level warm-started); the reported state is the
-    final design's own quasi-static path. With ``warm_path`` (level by level from the previous
-    design's states) these two runs report the same state too."""
+    """Whether the OC steps are warm-started level by level (``warm_path``, the default) or loaded
+    from rest, the reported final state is loaded from rest: the final design's own quasi-static
+    path, bit for bit; only the warm run's steps start from the previous design's states."""
     scene = dn.load_case(case, material=material, nelx=30, nely=12)
-    for warm_path in (False, True):
-        opt = dn.optimize(scene.with_overrides(warm_path=warm_path), progress=False, max_steps=6)
+    for warm_path in (True, False):
+        step_warm_levels = []
+        opt = dn.optimize(scene.with_overrides(warm_path=warm_path), progress=False, max_steps=6,
+                          callback=lambda step: step_warm_levels.append(step.equilibrium.stats["warm_levels"]))
         cold = dn.analyze(scene, chi=opt.chi)
-        assert (opt.equilibrium.stats["warm_levels"] > 0) is warm_path
-        assert opt.equilibrium.energy == pytest.approx(cold.energy, rel=1e-10)
-        assert len(opt.equilibrium.events) == len(cold.events)
-
-
-BEAM_WEAK_T_SMALL = {"case": "doubly_fixed_beam", "material": "weak_t", "nelx": 30, "nely": 11}
-
-
-def test_by_default_the_optimiser_reports_the_designs_own_path_where_a_warm_path_would_not():
-    """The scene of the strict xfail below: without ``warm_path`` the reported state is the design's
-    own path from rest, bit for bit (the OC run, fed by other states, reaches another design)."""
-    params = dict(BEAM_WEAK_T_SMALL)
-    scene = dn.load_case(params.pop("case"), **params)
-    opt = dn.optimize(scene, progress=False, max_steps=3)
-    cold = dn.analyze(scene, chi=opt.chi)
-    assert opt.equilibrium.stats["warm_levels"] == 0 and opt.equilibrium.stable is True
-    assert opt.equilibrium.energy == cold.energy and len(opt.equilibrium.events) == len(cold.events)
+        assert (max(step_warm_levels) > 0) is warm_path and step_warm_levels[0] == 0
+        assert opt.equilibrium.stats["warm_levels"] == 0 and opt.equilibrium.stable is True
+        assert opt.equilibrium.energy == cold.energy and len(opt.equilibrium.events) == len(cold.events)
 
 
 @pytest.mark.xfail(strict=True, reason="issue 10: a warm path can settle off the design's own path (README, "
                                        "'Which equilibrium')")
 def test_a_warm_path_ends_where_the_designs_own_path_does():
-    """doubly_fixed_beam weak_t at 30 × 11 after 3 OC steps with ``warm_path``: from rest the path
+    """doubly_fixed_beam weak_t at 30 × 11: the design after 3 OC steps analysed on the path warm-started
+    from the third step's level states (as a fourth OC step would be) and from rest. From rest the path
     gives U 0.0776812 kN·mm at increments 0.025, 0.0125 and 0.00625 alike; the warm path (two warm
     levels failed at λ 0.725, the rest loaded from the warm branch's states) ends 0.4 % higher,
     0.48 mm away, without a snap on either: another stable state."""
-    params = dict(BEAM_WEAK_T_SMALL)
-    scene = dn.load_case(params.pop("case"), warm_path=True, **params)
-    opt = dn.optimize(scene, progress=False, max_steps=3)
+    scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=30, nely=11)
+    steps = []
+    opt = dn.optimize(scene, progress=False, max_steps=3, callback=steps.append)
+    warm = dn.analyze(scene, chi=opt.chi, warm_path=steps[-1].equilibrium.stats["path_states"])
     cold = dn.analyze(scene, chi=opt.chi)
-    assert opt.equilibrium.stable is cold.stable is True
-    assert opt.equilibrium.energy == pytest.approx(cold.energy, rel=1e-10)
+    assert warm.stats["warm_levels"] > 0 and warm.stable is cold.stable is True
+    assert cold.energy == pytest.approx(0.0776812, rel=1e-6)
+    assert warm.energy == pytest.approx(cold.energy, rel=1e-10)
