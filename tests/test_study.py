@@ -93,11 +93,11 @@ def test_scaling_stops_a_solver_whose_next_size_is_predicted_over_the_budget():
     from deto_newton.study.scaling import scaling_runs
 
     scene = dn.load_case("cantilever")
-    rows, skipped = scaling_runs(scene, ((12, 4), (18, 6)), ((NEWTON_DEFAULT, 10**6), (FIRE_TABLE2, 10**6)),
-                                 budget_s=0.05, log=io.StringIO())
+    rows, skipped = scaling_runs(scene, ((12, 4), (18, 6)),
+                                 ((NEWTON_DEFAULT, 10**6, 0.05), (FIRE_TABLE2, 10**6, 0.05)), log=io.StringIO())
     assert [(r["solver"], r["n_particles"]) for r in rows] == [("newton", 46), ("fire", 46), ("newton", 105)]
     assert skipped == [f"fire etol=1e-08 rate=0.0001: stopped before N = 105 ({rows[1]['seconds']:.0f} s at "
-                       f"N = 46 predicts more than the plan's 0.05 s)"]
+                       f"N = 46 predicts more than its budget, 0.05 s)"]
 
 
 def test_pareto_front_and_time_to_reach():

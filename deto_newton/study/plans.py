@@ -1,6 +1,7 @@
 """What a study runs: solver settings, and the full and quick plans of the accuracy study."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from itertools import product
 
@@ -55,8 +56,8 @@ class AccuracyPlan:
     optimisation_steps: int  # OC step cap of every optimisation-level run
     optimisation: tuple  # Settings of the optimisation level; the first is the reference design
     scaling_sizes: tuple  # ((nelx, nely), ...)
-    scaling: tuple  # ((Setting, largest N it runs at), ...)
-    scaling_budget_s: float  # a setting stops where its last time × the N ratio predicts more than this
+    scaling: tuple  # ((Setting, largest N it runs at, budget s: it stops where its last time × the N ratio
+    #                  predicts more), ...)
     note: str = ""  # what the plan leaves out to fit its time, for the summary
 
 
@@ -78,13 +79,12 @@ FULL = AccuracyPlan(
                   FIRE_TABLE2, Setting.of("fire", etol=1e-8, rate=4e-4),
                   QUICKMIN_TABLE2, Setting.of("quickmin", etol=1e-8, rate=4e-4)),
     scaling_sizes=((45, 15), (90, 30), (180, 60), (300, 100), (520, 173), (900, 300)),
-    scaling=((NEWTON_DEFAULT, 300_000), (FIRE_TABLE2, 300_000), (QUICKMIN_TABLE2, 300_000)),
-    scaling_budget_s=300.0,
+    scaling=((NEWTON_DEFAULT, 300_000, math.inf), (FIRE_TABLE2, 300_000, 300.0), (QUICKMIN_TABLE2, 300_000, 300.0)),
     note=("Sized to take well under an hour on 2 cores: quick-min (about 40 s per analysis at 2,685 "
           "particles, whatever its etol: the ramp is 200,000 steps) runs at Table 2 and at half its rate only; "
           "FIRE's etol sweep is 1e-4, 1e-8, 1e-10; the optimisation level stops at 10 OC steps on a 30 × 10 "
-          "copy of the scene (a damped-dynamics OC step there takes 2–7 s); the scaling level runs every solver "
-          "up to 269,850 particles and stops a solver at the first size where its last analysis, scaled by the "
+          "copy of the scene (a damped-dynamics OC step there takes 2–7 s); the scaling level runs Newton up to "
+          "269,850 particles and stops a damped solver at the first size where its last analysis, scaled by the "
           "ratio of particle counts, predicts more than 5 minutes."),
 )
 
@@ -99,8 +99,7 @@ QUICK = AccuracyPlan(
     optimisation_steps=4,
     optimisation=(NEWTON_DEFAULT, FIRE_TABLE2, QUICKMIN_TABLE2),
     scaling_sizes=((24, 8), (45, 15)),
-    scaling=((NEWTON_DEFAULT, 1_000), (FIRE_TABLE2, 1_000)),
-    scaling_budget_s=60.0,
+    scaling=((NEWTON_DEFAULT, 1_000, math.inf), (FIRE_TABLE2, 1_000, 60.0)),
     note="The quick plan: a few settings per solver, no finer-increment check of the reference, small sizes.",
 )
 

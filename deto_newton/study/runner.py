@@ -65,7 +65,7 @@ def accuracy_study(scene: Scene, plan: AccuracyPlan, design: np.ndarray | None =
         rows += sweep(scene, ref, plan.newton + plan.damped, log)
     small = small_scene(scene, *plan.optimisation_lattice)
     optimisation = optimisation_runs(small, plan.optimisation, plan.optimisation_steps, plan.reference, log)
-    scaling, skipped = scaling_runs(scene, plan.scaling_sizes, plan.scaling, plan.scaling_budget_s, log)
+    scaling, skipped = scaling_runs(scene, plan.scaling_sizes, plan.scaling, log)
     study = AccuracyStudy(scene, plan, source, references, rows, optimisation, small, scaling, skipped,
                           fitted_exponents(scaling), time.perf_counter() - started)
     study.facts = accuracy_facts(references, rows)

@@ -11,25 +11,25 @@ from .accuracy import relative
 from .progress import progress
 
 
-def scaling_runs(scene: Scene, sizes, settings, budget_s: float = float("inf"),
-                 log=sys.stderr) -> tuple[list[dict], list[str]]:
-    """One row per (size, setting) with N ≤ the setting's limit; χ = f, the scene's imposed load.
+def scaling_runs(scene: Scene, sizes, settings, log=sys.stderr) -> tuple[list[dict], list[str]]:
+    """One row per (size, setting) of ``settings`` ((Setting, largest N, budget in s), ...) with N
+    ≤ the setting's largest; χ = f, the scene's imposed load.
 
     A setting stops at the first size where its last time, scaled by the ratio of particle counts,
-    predicts more than ``budget_s`` seconds; what was skipped is returned as a sentence each."""
+    predicts more than its budget; what was skipped is returned as a sentence each."""
     rows, skipped, stopped = [], [], set()
     last = {}  # setting label -> (particles, seconds) of its largest run so far
     for nelx, nely in sizes:
         sized = scene.with_overrides(nelx=nelx, nely=nely)
         n = sized.n_particles
         newton_energy = None
-        for setting, largest in settings:
+        for setting, largest, budget_s in settings:
             if n > largest or setting.label in stopped:
                 continue
             if setting.label in last and last[setting.label][1] * n / last[setting.label][0] > budget_s:
                 previous_n, previous_s = last[setting.label]
                 skipped.append(f"{setting.label}: stopped before N = {n} ({previous_s:.0f} s at N = {previous_n} "
-                               f"predicts more than the plan's {budget_s:g} s)")
+                               f"predicts more than its budget, {budget_s:g} s)")
                 stopped.add(setting.label)
                 progress(log, f"[scaling N={n}] {skipped[-1]}")
                 continue
