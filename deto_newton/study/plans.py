@@ -80,7 +80,7 @@ FULL = AccuracyPlan(
                   QUICKMIN_TABLE2, Setting.of("quickmin", etol=1e-8, rate=4e-4)),
     scaling_sizes=((45, 15), (90, 30), (180, 60), (300, 100), (520, 173), (900, 300)),
     scaling=((NEWTON_DEFAULT, 300_000, math.inf), (FIRE_TABLE2, 300_000, 300.0), (QUICKMIN_TABLE2, 300_000, 300.0)),
-    note=("Sized to take well under an hour on 2 cores: quick-min (about 40 s per analysis at 2,685 "
+    note=("Sized to take about an hour on 2 cores: quick-min (about 40 s per analysis at 2,685 "
           "particles, whatever its etol: the ramp is 200,000 steps) runs at Table 2 and at half its rate only; "
           "FIRE's etol sweep is 1e-4, 1e-8, 1e-10; the optimisation level stops at 10 OC steps on a 30 × 10 "
           "copy of the scene (a damped-dynamics OC step there takes 2–7 s); the scaling level runs Newton up to "
