@@ -182,8 +182,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     reporter(None)
     final = None
     if reason != "equilibrium-failed":
-        # the final design's equilibrium, reached as every step's was (damped dynamics ramp from
-        # rest and record their path on the way; Newton's curve is traced separately, see run_output)
+        # the final design's equilibrium: damped dynamics ramp from rest and record their path on
+        # the way; Newton's path loads it from rest whatever warm_path (its own quasi-static path),
+        # the continuation starts from the last step's state (the curve is traced in run_output)
         final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=spec.name, workspace=workspace,
                                 trace_path=protocol != "continuation",
                                 **_warm(state, warm_start, protocol, warm_path=False),

@@ -91,7 +91,8 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
 
 
 WIDTH_COLUMNS = ((None, "lin", "stiffness_kN_per_mm"), (None, "weak", "peak_kN"),
-                 ("lin", "lin", "stiffness_kN_per_mm"), ("lin", "weak", "peak_kN"), ("weak", "lin", "stiffness_kN_per_mm"), ("weak", "weak", "peak_kN"),
+                 ("lin", "lin", "stiffness_kN_per_mm"), ("lin", "weak", "peak_kN"),
+                 ("weak", "lin", "stiffness_kN_per_mm"), ("weak", "weak", "peak_kN"),
                  ("weak", "weak", "energy_kN_mm"))
 
 

@@ -56,8 +56,7 @@ class AccuracyPlan:
     optimisation_steps: int  # OC step cap of every optimisation-level run
     optimisation: tuple  # Settings of the optimisation level; the first is the reference design
     scaling_sizes: tuple  # ((nelx, nely), ...)
-    scaling: tuple  # ((Setting, largest N it runs at, budget s: it stops where its last time × the N ratio
-    #                  predicts more), ...)
+    scaling: tuple  # ((Setting, budget s: it stops where its last time × the N ratio predicts more), ...)
     note: str = ""  # what the plan leaves out to fit its time, for the summary
 
 
@@ -79,7 +78,7 @@ FULL = AccuracyPlan(
                   FIRE_TABLE2, Setting.of("fire", etol=1e-8, rate=4e-4),
                   QUICKMIN_TABLE2, Setting.of("quickmin", etol=1e-8, rate=4e-4)),
     scaling_sizes=((45, 15), (90, 30), (180, 60), (300, 100), (520, 173), (900, 300)),
-    scaling=((NEWTON_DEFAULT, 300_000, math.inf), (FIRE_TABLE2, 300_000, 300.0), (QUICKMIN_TABLE2, 300_000, 300.0)),
+    scaling=((NEWTON_DEFAULT, math.inf), (FIRE_TABLE2, 300.0), (QUICKMIN_TABLE2, 300.0)),
     note=("Sized to take about an hour on 2 cores: quick-min (about 40 s per analysis at 2,685 "
           "particles, whatever its etol: the ramp is 200,000 steps) runs at Table 2 and at half its rate only; "
           "FIRE's etol sweep is 1e-4, 1e-8, 1e-10; the optimisation level stops at 10 OC steps on a 30 × 10 "
@@ -99,7 +98,7 @@ QUICK = AccuracyPlan(
     optimisation_steps=4,
     optimisation=(NEWTON_DEFAULT, FIRE_TABLE2, QUICKMIN_TABLE2),
     scaling_sizes=((24, 8), (45, 15)),
-    scaling=((NEWTON_DEFAULT, 1_000, math.inf), (FIRE_TABLE2, 1_000, 60.0)),
+    scaling=((NEWTON_DEFAULT, math.inf), (FIRE_TABLE2, 60.0)),
     note="The quick plan: a few settings per solver, no finer-increment check of the reference, small sizes.",
 )
 

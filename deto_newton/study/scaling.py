@@ -12,8 +12,8 @@ from .progress import progress
 
 
 def scaling_runs(scene: Scene, sizes, settings, log=sys.stderr) -> tuple[list[dict], list[str]]:
-    """One row per (size, setting) of ``settings`` ((Setting, largest N, budget in s), ...) with N
-    ≤ the setting's largest; χ = f, the scene's imposed load.
+    """One row per (size, setting) of ``settings`` ((Setting, budget in s), ...); χ = f, the
+    scene's imposed load.
 
     A setting stops at the first size where its last time, scaled by the ratio of particle counts,
     predicts more than its budget; what was skipped is returned as a sentence each."""
@@ -23,11 +23,11 @@ def scaling_runs(scene: Scene, sizes, settings, log=sys.stderr) -> tuple[list[di
         sized = scene.with_overrides(nelx=nelx, nely=nely)
         n = sized.n_particles
         newton_energy = None
-        for setting, largest, budget_s in settings:
-            if n > largest or setting.label in stopped:
+        for setting, budget_s in settings:
+            if setting.label in stopped:
                 continue
-            if setting.label in last and last[setting.label][1] * n / last[setting.label][0] > budget_s:
-                previous_n, previous_s = last[setting.label]
+            previous_n, previous_s = last.get(setting.label, (n, 0.0))
+            if previous_s * n / previous_n > budget_s:
                 skipped.append(f"{setting.label}: stopped before N = {n} ({previous_s:.0f} s at N = {previous_n} "
                                f"predicts more than its budget, {budget_s:g} s)")
                 stopped.add(setting.label)
