@@ -26,6 +26,13 @@ from .scene import load_case
 from . import paper, study, sweep
 
 
+def _warm_text(opt) -> str:
+    """"; OC steps warm-started ..." when the steps' paths started from the previous design's levels."""
+    if not opt.stats.get("warm_path"):
+        return ""
+    return "; OC steps warm-started on the previous design's path levels, the final design loaded from rest"
+
+
 def _fallback_text(opt) -> str:
     """"; step(s) ... finished by the FIRE fallback" when some OC step's analysis was not on the run's protocol."""
     steps = fallback_steps(opt.history)
@@ -91,7 +98,7 @@ def _cmd_run(args) -> int:
     eq = opt.equilibrium
     print(f"deto: {state} after {len(opt.history)} steps in {opt.seconds:.1f} s; "
           f"U_tot = {eq.energy:.6e} kN·mm, reaction {eq.reaction:.4g} kN; {describe_equilibrium(eq)}"
-          f"{_fallback_text(opt)}")
+          f"{_warm_text(opt)}{_fallback_text(opt)}")
     print(f"deto: figures in {out}: " + ", ".join(Path(files[k]).name for k in files if k.endswith("_png")))
     return 0 if opt.reason != "equilibrium-failed" else 1
 

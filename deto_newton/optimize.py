@@ -192,7 +192,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,
-        seconds=time.perf_counter() - started, stats={"steps": state.step, "protocol": protocol},
+        seconds=time.perf_counter() - started,
+        stats={"steps": state.step, "protocol": protocol,
+               "warm_path": bool(warm_start and protocol == "path" and opt.warm_path)},
     )
 
 

@@ -92,6 +92,7 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
         "reason": opt.reason,
         "steps": len(opt.history),
         "protocol": opt.stats.get("protocol"),
+        "steps_warm_path": opt.stats.get("warm_path", False),
         "fallback_steps": fallback_steps(opt.history),
         "final": {
             "energy_kN_mm": eq.energy,

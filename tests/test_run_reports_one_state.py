@@ -20,6 +20,7 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
     final = summary["final"]
     assert summary["protocol"] == "path" and final["equilibrium_protocol"] == "path"
     assert summary["fallback_steps"] == [] and "FIRE fallback" not in last_line
+    assert summary["steps_warm_path"] is True and "OC steps warm-started" in last_line
     assert final["stable"] is True and final["certificate"]["negative_eigenvalues"] == 0
     assert final["load_factor"] == 1.0
     # the force–displacement curve is the reported state's own quasi-static path: it ends there
@@ -45,6 +46,17 @@ def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary
     assert summary["fallback_steps"] == [1, 2]
     history = read_history_csv(out / "history.csv")
     assert [row["protocol"] for row in history] == ["path + fire fallback"] * 2
+
+
+def test_a_run_with_every_design_from_rest_does_not_say_its_steps_were_warm(tmp_path, capsys):
+    out = tmp_path / "run"
+    status = main(["run", "three_support_top", "--material", "lin", "--set", "lattice.nelx=20",
+                   "--set", "lattice.nely=8", "--set", "optimization.warm_path=false", "--max-steps", "2",
+                   "--out", str(out), "--quiet"])
+    assert status == 0
+    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    assert "warm-started" not in last_line and "path, certified stable" in last_line
+    assert json.loads((out / "summary.json").read_text())["steps_warm_path"] is False
 
 
 def test_a_state_short_of_the_load_or_unconverged_says_so_in_its_description():
