@@ -7,6 +7,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: 
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
      .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
+     .venv/bin/python benchmarks/bench_quasistatic.py trust         # capped steps: K + σI against clipped (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
@@ -190,6 +191,52 @@ def shifts():
     tangent.SHIFT_TAUS = default
 
 
+def trust():
+    """Newton steps longer than the cap re-solved on K + σI (the default, iteration._trust_step) against
+    clipped particle by particle (the solver before it), side by side: the column in void, the main
+    job's OC step 8 warm-started from step 7's path states (the designs made here with the default
+    solver), one cold path of the table's and of the uniform design, and the continuation main job."""
+    from solvers import newton
+    from solvers.newton import iteration
+    from deto_newton.analysis import analyze_problem
+
+    scene = main_job_scene()
+    island = _column_in_void()
+    steps = []
+    dn.optimize(scene, progress=False, max_steps=8, callback=lambda report: steps.append(report))
+    step8 = dn.equilibrium_problem(scene, steps[-1].chi)
+    warm = steps[-2].equilibrium.stats["path_states"]
+    table = table_design(scene)
+    analyses = [("column in void", lambda: newton.solve(island, fallback=None, estimate_eigenvalue=False)),
+                ("main job OC step 8, warm path", lambda: analyze_problem(step8, scene, warm_path=warm, fallback=None,
+                                                                          estimate_eigenvalue=False)),
+                ("the table's design", lambda: dn.analyze(scene, chi=table, fallback=None, estimate_eigenvalue=False)),
+                ("uniform χ = 0.3", lambda: dn.analyze(scene, chi=0.3, fallback=None, estimate_eigenvalue=False))]
+    default = iteration._trust_step
+    print(f"{'analysis':>30} {'capped step':>12} {'time s':>7} {'it':>6} {'fact':>6} {'trust':>6} {'shifted':>7} "
+          f"{'L-BFGS it':>9}  result")
+    for label, analyse in analyses:
+        times = {}
+        for name, rule in (("K + σI", default), ("clipped", lambda ctx, point, r_f: None)):
+            iteration._trust_step = rule
+            t0 = time.perf_counter()
+            res = analyse()
+            times[name] = time.perf_counter() - t0
+            print(f"{label:>30} {name:>12} {times[name]:7.1f} {res.iterations:6d} {res.factorisations:6d} "
+                  f"{res.stats['trust_steps']:6d} {res.stats['shifted_steps']:7d} "
+                  f"{res.stats.get('lbfgs_iterations', 0):9d}  {describe(res)}", flush=True)
+        print(f"{label:>30} {'clipped / K + σI':>12} {times['clipped'] / times['K + σI']:7.2f}", flush=True)
+    for name, rule in (("K + σI", default), ("clipped", lambda ctx, point, r_f: None)):
+        iteration._trust_step = rule
+        t0 = time.perf_counter()
+        opt = dn.optimize(scene, progress=False, protocol="continuation")
+        its = sum(int(r["iterations"]) for r in opt.history)
+        facs = sum(int(r["factorisations"]) for r in opt.history)
+        print(f"{'continuation main job':>30} {name:>12} {time.perf_counter() - t0:7.1f} {its:6d} {facs:6d}  "
+              f"{len(opt.history)} steps, U {opt.equilibrium.energy:.10f} kN·mm", flush=True)
+    iteration._trust_step = default
+
+
 def _column_in_void():
     """tests/test_newton.py's island_problem(column_half_width=1): 40 × 14 weak, χ_min but a solid
     column two particles wide under the plate and a solid disc floating in the void."""
@@ -225,7 +272,8 @@ def warm(steps: int):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "warm"))
+    parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "trust",
+                                           "warm"))
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
                         help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
@@ -241,6 +289,8 @@ def main():
         settings()
     elif args.part == "shifts":
         shifts()
+    elif args.part == "trust":
+        trust()
     elif args.part == "warm":
         warm(args.steps)
     else:

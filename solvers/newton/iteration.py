@@ -81,7 +81,9 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
 
     Converged when max|r_f| ≤ rtol·scale + atol and the energy the last step left to gain,
     ½ r·K⁻¹r·(1 − α)², is ≤ etol × the energy scale. After a step that cut the residual below
-    ``reuse_below`` × its previous value the next reuses the factor (a chord step).
+    ``reuse_below`` × its previous value the next reuses the factor (a chord step). A Newton
+    step longer than the cap is re-solved on K + σI (:func:`_trust_step`); only if that fails is
+    it clipped particle by particle.
     """
     model, lin, opts, counts = ctx.model, ctx.lin, ctx.options, ctx.counts
     free = model.free
@@ -131,6 +133,9 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         step = np.zeros(model.problem.n_dofs)
         step[free] = p_f
         cap = cap_factor(step, ctx.max_step)
+        trusted = _trust_step(ctx, point, r_f) if cap < 1.0 and not chord and kind != "shifted" else None
+        if trusted is not None:
+            step, slope, cap = trusted, dot(r_f, trusted[free]), 1.0
         predicted = -cap * slope * (1.0 - 0.5 * cap)  # decrease of the quadratic model at α = 1
         if cap < 1.0 and opts.clip_particles:
             clipped = clip_particles(step, ctx.max_step)
@@ -176,3 +181,32 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
             raise Failure("stalled", f"in {window} iterations the residual did not drop 10 % nor the energy "
                                      f"{opts.stall_energy:g} of its scale")
     raise Failure("max-increment-iterations", f"no convergence in {budget} iterations")
+
+
+TRUST_TRIES = 4  # shifted re-solves of one capped step
+
+
+def _trust_step(ctx: Context, point: Point, r_f: np.ndarray):
+    """A step within the cap from K + σI (the held tangent's kind at ``point``), or None.
+
+    A Newton step longer than the cap is long in near-null directions of the tangent (grey and
+    void material on the force plateau); clipped to the cap and line-searched, it left the stiff
+    DOFs crawling (tests/test_trust_step.py). Re-solved with the shift σ (a trust-region step):
+    the stiff DOFs keep (almost) their Newton step and a near-null direction moves |r|/σ. σ starts
+    at max|r_f| / cap and grows by the step's excess over the cap, at most TRUST_TRIES
+    factorisations (benchmarks/bench_quasistatic.py trust).
+    """
+    lin, free = ctx.lin, ctx.model.free
+    sigma = float(np.max(np.abs(r_f))) / ctx.max_step
+    step = np.zeros(ctx.model.problem.n_dofs)
+    for _ in range(TRUST_TRIES):
+        if not (sigma > 0 and np.isfinite(sigma) and lin.refactor_shifted(point, sigma)):
+            return None
+        step[free] = -lin.solve(r_f)
+        longest = largest_nodal(step)
+        if not np.all(np.isfinite(step)):
+            return None
+        if longest <= ctx.max_step:
+            return step if dot(r_f, step[free]) < 0 else None
+        sigma *= 1.5 * longest / ctx.max_step
+    return None

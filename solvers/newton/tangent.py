@@ -35,6 +35,7 @@ class Linearisation:
         self.modified_steps = 0  # factorisations with τ > 0 ...
         self.projected_steps = 0  # ... of which τ = 1
         self.shifted_steps = 0
+        self.trust_shifts = 0  # factorisations of K + σI for a capped step (iteration._trust_step)
         self.failed_true = 0
         self.last_failed_dof = None
         self.factor_at = None  # point whose tangent is factored (None: no valid factor)
@@ -124,6 +125,18 @@ class Linearisation:
                 return self._hold(point, "shifted", partial, coefficients)
         raise Failure("singular-tangent", f"no positive-definite tangent: {dof_text(self.last_failed_dof)} "
                                           f"has no stiffness")
+
+    def refactor_shifted(self, point: Point, shift: float) -> bool:
+        """Factor the held tangent's kind at ``point`` plus ``shift``·I (kN/mm); False if it fails."""
+        matrix, coefficients, _ = self.model.tangent(point, self.tau_used)
+        try:
+            self._factorize(matrix, shift=shift)
+        except NotPositiveDefinite:
+            self.factor_at = None
+            return False
+        self.trust_shifts += 1
+        self._hold(point, self.kind, self.tau_used, coefficients)
+        return True
 
     def factor_true(self, point: Point) -> tuple[bool, tuple]:
         """(is the true tangent at ``point`` positive definite?, its bond blocks).
