@@ -133,6 +133,8 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         step = np.zeros(model.problem.n_dofs)
         step[free] = p_f
         cap = cap_factor(step, ctx.max_step)
+        # a mechanism's shifted tangent has a diagonal shift of its own: its steps are clipped as before (a
+        # second shift on it left the quick plan's lin settlement design under weak material unsettled)
         trusted = _trust_step(ctx, point, r_f) if cap < 1.0 and not chord and kind != "shifted" else None
         if trusted is not None:
             step, slope, cap = trusted, dot(r_f, trusted[free]), 1.0
