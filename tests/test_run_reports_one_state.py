@@ -9,12 +9,18 @@ from deto_newton.cli import main
 from deto_newton.output import read_design_npz, read_history_csv
 
 
-def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path, capsys):
+def _run(tmp_path, capsys, material: str, nelx: int, nely: int, steps: int, *sets: str):
+    """``deto run three_support_top`` on a small lattice: (run folder, the CLI's result line)."""
     out = tmp_path / "run"
-    status = main(["run", "three_support_top", "--material", "weak", "--set", "lattice.nelx=30",
-                   "--set", "lattice.nely=12", "--max-steps", "3", "--out", str(out), "--quiet"])
+    options = [f"{k}={v}" for k, v in (("lattice.nelx", nelx), ("lattice.nely", nely))] + list(sets)
+    status = main(["run", "three_support_top", "--material", material, *[a for o in options for a in ("--set", o)],
+                   "--max-steps", str(steps), "--out", str(out), "--quiet"])
     assert status == 0
-    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    return out, capsys.readouterr().out.strip().splitlines()[-2]
+
+
+def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path, capsys):
+    out, last_line = _run(tmp_path, capsys, "weak", 30, 12, 3)
     assert "path, certified stable" in last_line and "NOT at the full load" not in last_line
     summary = json.loads((out / "summary.json").read_text())
     final = summary["final"]
@@ -35,12 +41,7 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
 
 def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary(tmp_path, capsys):
     """A level budget of one Newton iteration makes every path give up; FIRE finishes each step."""
-    out = tmp_path / "run"
-    status = main(["run", "three_support_top", "--material", "weak", "--set", "lattice.nelx=20",
-                   "--set", "lattice.nely=8", "--set", "solver.newton.level_iterations=1", "--max-steps", "2",
-                   "--out", str(out), "--quiet"])
-    assert status == 0
-    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    out, last_line = _run(tmp_path, capsys, "weak", 20, 8, 2, "solver.newton.level_iterations=1")
     assert "2 of 2 steps finished by the FIRE fallback, not on the path (step 1, 2: history.csv)" in last_line
     summary = json.loads((out / "summary.json").read_text())
     assert summary["fallback_steps"] == [1, 2]
@@ -49,12 +50,7 @@ def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary
 
 
 def test_a_run_with_every_design_from_rest_does_not_say_its_steps_were_warm(tmp_path, capsys):
-    out = tmp_path / "run"
-    status = main(["run", "three_support_top", "--material", "lin", "--set", "lattice.nelx=20",
-                   "--set", "lattice.nely=8", "--set", "optimization.warm_path=false", "--max-steps", "2",
-                   "--out", str(out), "--quiet"])
-    assert status == 0
-    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    out, last_line = _run(tmp_path, capsys, "lin", 20, 8, 2, "optimization.warm_path=false")
     assert "warm-started" not in last_line and "path, certified stable" in last_line
     assert json.loads((out / "summary.json").read_text())["steps_warm_path"] is False
 
