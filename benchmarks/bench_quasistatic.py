@@ -7,7 +7,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: 
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
      .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
-     .venv/bin/python benchmarks/bench_quasistatic.py trust         # capped steps: K + σI against clipped (~5 min)
+     .venv/bin/python benchmarks/bench_quasistatic.py trust         # trust_steps: K + σI against clipped (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
@@ -192,12 +192,11 @@ def shifts():
 
 
 def trust():
-    """Newton steps longer than the cap re-solved on K + σI (the default, iteration._trust_step) against
-    clipped particle by particle (the solver before it), side by side: the column in void, the main
+    """Newton steps longer than the cap re-solved on K + σI (``trust_steps=True``, iteration._trust_step)
+    against clipped particle by particle (the default), side by side: the column in void, the main
     job's OC step 8 warm-started from step 7's path states (the designs made here with the default
     solver), one cold path of the table's and of the uniform design, and the continuation main job."""
     from solvers import newton
-    from solvers.newton import iteration
     from deto_newton.analysis import analyze_problem
 
     scene = main_job_scene()
@@ -207,34 +206,32 @@ def trust():
     step8 = dn.equilibrium_problem(scene, steps[-1].chi)
     warm = steps[-2].equilibrium.stats["path_states"]
     table = table_design(scene)
-    analyses = [("column in void", lambda: newton.solve(island, fallback=None, estimate_eigenvalue=False)),
-                ("main job OC step 8, warm path", lambda: analyze_problem(step8, scene, warm_path=warm, fallback=None,
-                                                                          estimate_eigenvalue=False)),
-                ("the table's design", lambda: dn.analyze(scene, chi=table, fallback=None, estimate_eigenvalue=False)),
-                ("uniform χ = 0.3", lambda: dn.analyze(scene, chi=0.3, fallback=None, estimate_eigenvalue=False))]
-    default = iteration._trust_step
+    analyses = [("column in void", lambda **o: newton.solve(island, fallback=None, estimate_eigenvalue=False, **o)),
+                ("main job OC step 8, warm path", lambda **o: analyze_problem(step8, scene, warm_path=warm, fallback=None,
+                                                                              estimate_eigenvalue=False, **o)),
+                ("the table's design", lambda **o: dn.analyze(scene, chi=table, fallback=None, estimate_eigenvalue=False,
+                                                             **o)),
+                ("uniform χ = 0.3", lambda **o: dn.analyze(scene, chi=0.3, fallback=None, estimate_eigenvalue=False, **o))]
+    rules = (("K + σI", True), ("clipped", False))
     print(f"{'analysis':>30} {'capped step':>12} {'time s':>7} {'it':>6} {'fact':>6} {'trust':>6} {'shifted':>7} "
           f"{'L-BFGS it':>9}  result")
     for label, analyse in analyses:
         times = {}
-        for name, rule in (("K + σI", default), ("clipped", lambda ctx, point, r_f: None)):
-            iteration._trust_step = rule
+        for name, trust_steps in rules:
             t0 = time.perf_counter()
-            res = analyse()
+            res = analyse(trust_steps=trust_steps)
             times[name] = time.perf_counter() - t0
             print(f"{label:>30} {name:>12} {times[name]:7.1f} {res.iterations:6d} {res.factorisations:6d} "
                   f"{res.stats['trust_steps']:6d} {res.stats['shifted_steps']:7d} "
                   f"{res.stats.get('lbfgs_iterations', 0):9d}  {describe(res)}", flush=True)
         print(f"{label:>30} {'clipped / K + σI':>12} {times['clipped'] / times['K + σI']:7.2f}", flush=True)
-    for name, rule in (("K + σI", default), ("clipped", lambda ctx, point, r_f: None)):
-        iteration._trust_step = rule
+    for name, trust_steps in rules:
         t0 = time.perf_counter()
-        opt = dn.optimize(scene, progress=False, protocol="continuation")
+        opt = dn.optimize(scene, progress=False, protocol="continuation", trust_steps=trust_steps)
         its = sum(int(r["iterations"]) for r in opt.history)
         facs = sum(int(r["factorisations"]) for r in opt.history)
         print(f"{'continuation main job':>30} {name:>12} {time.perf_counter() - t0:7.1f} {its:6d} {facs:6d}  "
               f"{len(opt.history)} steps, U {opt.equilibrium.energy:.10f} kN·mm", flush=True)
-    iteration._trust_step = default
 
 
 def _column_in_void():

@@ -387,17 +387,16 @@ def test_solid_island_floating_in_void(grounding, three_support_top):
 def test_slender_column_in_void_buckles_on_the_path_and_settles_stable(three_support_top):
     """Two particles wide, on the weak plateau in compression, braced only by κ = 1e-12 bonds: the
     quasi-static path finds the column's loss of stability, snaps it and settles into a certified
-    stable buckled state. A full-load continuation skips the buckling and ends in another stable
-    state, 16 % higher in U (before the trust step it gave up: max-iterations)."""
+    stable buckled state (a full-load continuation gives up on it: max-iterations)."""
     island, _ = island_problem(three_support_top, 1.0, 0.0)
     result = newton.solve(island, fallback=None)
     assert result.converged and result.reason == "converged" and result.stable is True
-    first, *later = result.events  # the buckling, then (at finer increments) a fold of the buckled column
+    first, *later = result.events  # the buckling, then (at 0.2375) a fold of the buckled column
     assert first.kind == "unstable-branch" and 0.1 < first.load_factor < 0.4 and first.energy_released > 0
     assert all(e.kind == "fold" and e.load_factor > first.load_factor for e in later)
     continuation = newton.solve(island, protocol="continuation", max_iterations=150, fallback=None)
-    assert continuation.converged and continuation.stable is True
-    assert continuation.energy > 1.1 * result.energy
+    assert not continuation.converged and continuation.reason == "max-iterations"
+    assert np.all(np.isfinite(continuation.displacements)) and continuation.stats["load_factor"] < 1
 
 @pytest.mark.parametrize("increment", [0.0125, 0.00625])
 def test_slender_column_in_void_ends_in_one_state_at_every_increment(increment, three_support_top):
@@ -412,44 +411,34 @@ def test_slender_column_in_void_ends_in_one_state_at_every_increment(increment, 
     assert finer.reaction == pytest.approx(default.reaction, rel=1e-9)
 
 
-def test_capped_steps_solved_with_a_shift_spare_the_column_its_mechanism_shifts(three_support_top, monkeypatch):
-    """On the column in void a clipped Newton step left void particles wandering into states where
-    even the projected tangent is singular (hundreds of mechanism shifts, 1,675 iterations at
-    commit 3b4a83f); the trust step (K + σI for a step longer than the cap) reaches the same
-    state with no mechanism shift in about a third of the iterations."""
-    from solvers.newton import iteration
+def test_a_mechanism_is_shifted_at_a_partial_projection(three_support_top, monkeypatch):
+    """Void particles on the plateau leave even the fully projected tangent singular: it is
+    shifted. Shifting a partially projected one keeps the negative curvature of compressed grey
+    material, and the path converges in far fewer iterations than with the full projection
+    (``bench_quasistatic.py shifts``: 541 against 3,249 on this scene), to the same state."""
+    from solvers.newton import tangent
 
     island, _ = island_problem(three_support_top, 1.0, 0.0)
-    trusted = newton.solve(island, fallback=None)
-    monkeypatch.setattr(iteration, "_trust_step", lambda ctx, point, r_f: None)
+    partial = newton.solve(island, fallback=None, path_increment=0.0125)
+    monkeypatch.setattr(tangent, "SHIFT_TAUS", ())
+    full = newton.solve(island, fallback=None, path_increment=0.0125)
+    assert partial.converged and full.converged
+    assert partial.energy == pytest.approx(full.energy, rel=1e-9)
+    assert partial.stats["shifted_steps"] > 0 and partial.iterations < 0.6 * full.iterations
+
+
+def test_trust_steps_spare_the_column_its_mechanism_shifts(three_support_top):
+    """With ``trust_steps`` (a step longer than the cap re-solved on K + σI, not clipped) the column
+    in void reaches the same state with no mechanism shift and in under half the iterations
+    (555 against 1,675 at commit 465ecdd: benchmarks/bench_quasistatic.py trust)."""
+    island, _ = island_problem(three_support_top, 1.0, 0.0)
+    trusted = newton.solve(island, fallback=None, trust_steps=True)
     clipped = newton.solve(island, fallback=None)
     assert trusted.converged and clipped.converged and trusted.stable and clipped.stable
     assert trusted.energy == pytest.approx(clipped.energy, rel=1e-9)
     assert trusted.stats["trust_steps"] > 0 and clipped.stats["trust_steps"] == 0
     assert trusted.stats["shifted_steps"] == 0 < clipped.stats["shifted_steps"]
     assert trusted.iterations < 0.5 * clipped.iterations
-
-
-def test_a_mechanism_is_shifted_at_the_least_projection_after_one_unshifted_attempt(case):
-    """At the crawling level of tests/test_crawling_level.py (void on the plateau) the tangent factors
-    only with a diagonal shift; while a mechanism lasts, the next factorisation goes to it after one
-    unshifted attempt, on the least projection (τ = 0.01), which keeps the negative curvature of
-    compressed grey material, not on the full one."""
-    from pathlib import Path
-
-    from solvers.newton import tangent
-    from solvers.newton.options import NewtonOptions
-    from solvers.newton.stepping import Session
-
-    with np.load(Path(__file__).parent / "data" / "settlement_weak_crawling_level.npz") as saved:
-        chi, u = saved["chi"], saved["u"]
-    problem, _ = case("three_support_settlement", chi, material="weak")
-    lin = Session(problem, NewtonOptions(), None, False, None, None, None, True).ctx.lin
-    lin.tau, lin.mechanism = tangent.TAU_FIRST, True
-    point = lin.model.point(u)
-    assert lin.factor(point) == "shifted" and lin.tau_used == tangent.TAU_FIRST
-    r_f = lin.model.residual(point)[lin.model.free]
-    assert np.dot(r_f, -lin.solve(r_f)) < 0  # a descent direction
 
 
 def test_a_failing_warm_start_restarts_cold_after_warm_iterations(three_support_top):

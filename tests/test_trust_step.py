@@ -1,4 +1,4 @@
-"""A Newton step longer than the cap is re-solved on K + σI (solvers/newton/iteration.py, _trust_step).
+"""``trust_steps``: a Newton step longer than the cap re-solved on K + σI (solvers/newton/iteration.py).
 
 The stored state is the warm start of load level λ = 0.25 of the main job's OC step 8 (the previous
 design's state there, benchmarks/replay_step.py on the checkpoint after step 7): grey particles on
@@ -6,14 +6,18 @@ the bottom edge (χ 0.1–0.2) whose bonds sit on the weak plateau, so the tange
 directions and a residual of 1e-10 of the force scale asks for moves beyond the cap (half the
 shortest bond). Clipping such a step and line-searching it left the level crawling at a relative
 residual of ~1e-9 for 150 iterations (the replayed step took 4,645 iterations, 93 s); the shifted
-re-solve keeps the stiff DOFs' Newton step and moves the near-null ones at most the cap.
+re-solve keeps the stiff DOFs' Newton step and moves the near-null ones at most the cap. It is an
+option, off by default: on other designs it damps light-grey DOFs and crawls where clipping does not
+(benchmarks/README.md).
 """
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from solvers.linalg import dot
 from solvers.newton import iteration
+from solvers.newton.events import Failure
 from solvers.newton.linesearch import largest_nodal
 from solvers.newton.options import NewtonOptions
 from solvers.newton.stepping import Session, warm_point
@@ -21,20 +25,28 @@ from solvers.newton.stepping import Session, warm_point
 STATE = Path(__file__).parent / "data" / "main_job_step8_capped_level.npz"
 
 
-def _level(case):
+def _level(case, trust_steps=True):
     with np.load(STATE) as saved:
         chi, u, load_factor = saved["chi"], saved["u"], float(saved["load_factor"])
     problem, _ = case("three_support_top", chi, material="weak")
-    session = Session(problem, NewtonOptions(), None, False, None, None, None, True)
+    session = Session(problem, NewtonOptions(trust_steps=trust_steps), None, False, None, None, None, True)
     return session.ctx, warm_point(problem, session.ctx.model, u, load_factor), load_factor
 
 
-def test_a_level_whose_newton_steps_exceed_the_cap_converges(case):
+def test_a_level_whose_newton_steps_exceed_the_cap_converges_with_trust_steps(case):
     ctx, start, load_factor = _level(case)
     point, iterations = iteration.iterate(ctx, start, load_factor, 1, 25)
     assert ctx.convergence.relative_residual <= 1e-10 and iterations <= 25
     assert ctx.lin.trust_shifts > 0  # the level did need the shifted re-solve
     assert point.energy <= start.energy
+
+
+def test_clipped_the_same_level_crawls(case):
+    """The default (clipped steps) on the same level: no convergence in 150 iterations."""
+    ctx, start, load_factor = _level(case, trust_steps=False)
+    with pytest.raises(Failure, match="no convergence in 150 iterations"):
+        iteration.iterate(ctx, start, load_factor, 1, 150)
+    assert ctx.lin.trust_shifts == 0
 
 
 def test_the_shifted_step_stays_within_the_cap_and_descends(case):

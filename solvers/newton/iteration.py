@@ -82,8 +82,8 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
     Converged when max|r_f| ≤ rtol·scale + atol and the energy the last step left to gain,
     ½ r·K⁻¹r·(1 − α)², is ≤ etol × the energy scale. After a step that cut the residual below
     ``reuse_below`` × its previous value the next reuses the factor (a chord step). A Newton
-    step longer than the cap is re-solved on K + σI (:func:`_trust_step`); only if that fails is
-    it clipped particle by particle.
+    step longer than the cap is clipped particle by particle; with ``trust_steps`` it is first
+    re-solved on K + σI (:func:`_trust_step`).
     """
     model, lin, opts, counts = ctx.model, ctx.lin, ctx.options, ctx.counts
     free = model.free
@@ -133,9 +133,10 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         step = np.zeros(model.problem.n_dofs)
         step[free] = p_f
         cap = cap_factor(step, ctx.max_step)
-        # a mechanism's shifted tangent has a diagonal shift of its own: its steps are clipped as before (a
-        # second shift on it left the quick plan's lin settlement design under weak material unsettled)
-        trusted = _trust_step(ctx, point, r_f) if cap < 1.0 and not chord and kind != "shifted" else None
+        # a mechanism's shifted tangent has a diagonal shift of its own: its steps are clipped (a second
+        # shift on it left the quick plan's lin settlement design under weak material unsettled)
+        trust = opts.trust_steps and cap < 1.0 and not chord and kind != "shifted"
+        trusted = _trust_step(ctx, point, r_f) if trust else None
         if trusted is not None:
             step, slope, cap = trusted, dot(r_f, trusted[free]), 1.0
         predicted = -cap * slope * (1.0 - 0.5 * cap)  # decrease of the quadratic model at α = 1
