@@ -222,7 +222,7 @@ def trust():
             res = analyse(trust_steps=trust_steps)
             times[name] = time.perf_counter() - t0
             print(f"{label:>30} {name:>12} {times[name]:7.1f} {res.iterations:6d} {res.factorisations:6d} "
-                  f"{res.stats['trust_steps']:6d} {res.stats['shifted_steps']:7d} "
+                  f"{res.stats['trust_factorisations']:6d} {res.stats['shifted_steps']:7d} "
                   f"{res.stats.get('lbfgs_iterations', 0):9d}  {describe(res)}", flush=True)
         print(f"{label:>30} {'clipped / K + σI':>12} {times['clipped'] / times['K + σI']:7.2f}", flush=True)
     for name, trust_steps in rules:

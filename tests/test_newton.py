@@ -436,7 +436,7 @@ def test_trust_steps_spare_the_column_its_mechanism_shifts(three_support_top):
     clipped = newton.solve(island, fallback=None)
     assert trusted.converged and clipped.converged and trusted.stable and clipped.stable
     assert trusted.energy == pytest.approx(clipped.energy, rel=1e-9)
-    assert trusted.stats["trust_steps"] > 0 and clipped.stats["trust_steps"] == 0
+    assert trusted.stats["trust_factorisations"] > 0 and clipped.stats["trust_factorisations"] == 0
     assert trusted.stats["shifted_steps"] == 0 < clipped.stats["shifted_steps"]
     assert trusted.iterations < 0.5 * clipped.iterations
 

@@ -197,7 +197,8 @@ def _trust_step(ctx: Context, point: Point, r_f: np.ndarray):
     DOFs crawling (tests/test_trust_step.py). Re-solved with the shift σ (a trust-region step):
     the stiff DOFs keep (almost) their Newton step and a near-null direction moves |r|/σ. σ starts
     at max|r_f| / cap and grows by the step's excess over the cap, at most TRUST_TRIES
-    factorisations (benchmarks/bench_quasistatic.py trust).
+    factorisations. Only with the option ``trust_steps`` (off by default: it also damps light-grey
+    DOFs and crawls where clipping does not; benchmarks/README.md, bench_quasistatic.py trust).
     """
     lin, free = ctx.lin, ctx.model.free
     sigma = float(np.max(np.abs(r_f))) / ctx.max_step
