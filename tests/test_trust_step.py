@@ -13,7 +13,6 @@ option, off by default: on other designs it damps light-grey DOFs and crawls whe
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from solvers.linalg import dot
 from solvers.newton import iteration
@@ -42,11 +41,16 @@ def test_a_level_whose_newton_steps_exceed_the_cap_converges_with_trust_steps(ca
 
 
 def test_clipped_the_same_level_crawls(case):
-    """The default (clipped steps) on the same level: no convergence in 150 iterations."""
+    """The default (clipped steps) on the same level needs several times the iterations: 93 with
+    OpenBLAS's two threads, 155 with one (round-off decides how long the crawl lasts), against 16."""
+    ctx, start, load_factor = _level(case)
+    _, trusted = iteration.iterate(ctx, start, load_factor, 1, 400)
     ctx, start, load_factor = _level(case, trust_steps=False)
-    with pytest.raises(Failure, match="no convergence in 150 iterations"):
-        iteration.iterate(ctx, start, load_factor, 1, 150)
-    assert ctx.lin.trust_shifts == 0
+    try:
+        _, clipped = iteration.iterate(ctx, start, load_factor, 1, 400)
+    except Failure:
+        clipped = np.inf
+    assert clipped >= 3 * trusted and ctx.lin.trust_shifts == 0
 
 
 def test_the_shifted_step_stays_within_the_cap_and_descends(case):
