@@ -36,7 +36,7 @@ def test_a_level_whose_newton_steps_exceed_the_cap_converges_with_trust_steps(ca
     ctx, start, load_factor = _level(case)
     point, iterations = iteration.iterate(ctx, start, load_factor, 1, 25)
     assert ctx.convergence.relative_residual <= 1e-10 and iterations <= 25
-    assert ctx.lin.trust_shifts > 0  # the level did need the shifted re-solve
+    assert ctx.lin.trust_factorisations > 0  # the level did need the shifted re-solve
     assert point.energy <= start.energy
 
 
@@ -50,7 +50,7 @@ def test_clipped_the_same_level_crawls(case):
         _, clipped = iteration.iterate(ctx, start, load_factor, 1, 400)
     except Failure:
         clipped = np.inf
-    assert clipped >= 3 * trusted and ctx.lin.trust_shifts == 0
+    assert clipped >= 3 * trusted and ctx.lin.trust_factorisations == 0
 
 
 def test_the_shifted_step_stays_within_the_cap_and_descends(case):

@@ -207,9 +207,9 @@ def _trust_step(ctx: Context, point: Point, r_f: np.ndarray):
         if not (sigma > 0 and np.isfinite(sigma) and lin.refactor_shifted(point, sigma)):
             return None
         step[free] = -lin.solve(r_f)
-        longest = largest_nodal(step)
         if not np.all(np.isfinite(step)):
             return None
+        longest = largest_nodal(step)
         if longest <= ctx.max_step:
             return step if dot(r_f, step[free]) < 0 else None
         sigma *= 1.5 * longest / ctx.max_step

@@ -117,7 +117,7 @@ class Session:
                  "failed_factorisations": done["failed_factorisations"], "analyses": done["analyses"],
                  "final_tangent": lin.kind, "projected_steps": lin.projected_steps,
                  "partial_steps": lin.modified_steps - lin.projected_steps, "shifted_steps": lin.shifted_steps,
-                 "trust_factorisations": lin.trust_shifts,
+                 "trust_factorisations": lin.trust_factorisations,
                  "failed_true_tangents": lin.failed_true, "last_failed_dof": lin.last_failed_dof,
                  "linear_solver": getattr(backend, "name", type(backend).__name__),
                  "seconds_assembly": model.seconds_assembly, "seconds_evaluation": model.seconds_evaluation,

@@ -35,7 +35,7 @@ class Linearisation:
         self.modified_steps = 0  # factorisations with τ > 0 ...
         self.projected_steps = 0  # ... of which τ = 1
         self.shifted_steps = 0
-        self.trust_shifts = 0  # factorisations of K + σI for a capped step (iteration._trust_step)
+        self.trust_factorisations = 0  # factorisations of K + σI for a capped step (iteration._trust_step)
         self.failed_true = 0
         self.last_failed_dof = None
         self.factor_at = None  # point whose tangent is factored (None: no valid factor)
@@ -134,7 +134,7 @@ class Linearisation:
         except NotPositiveDefinite:
             self.factor_at = None
             return False
-        self.trust_shifts += 1
+        self.trust_factorisations += 1
         self._hold(point, self.kind, self.tau_used, coefficients)
         return True
 
