@@ -9,6 +9,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: 
      .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
      .venv/bin/python benchmarks/bench_quasistatic.py trust         # trust_steps: K + σI against clipped (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
+     .venv/bin/python benchmarks/bench_quasistatic.py leash [--ratios 2 4 8]  # abort_off_branch: increments stopped once off the branch (~3 min per ratio)
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -267,16 +268,65 @@ def warm(steps: int):
               f"{len(cold.events):>5} {seconds:6.1f} {abs(result.energy / cold.energy - 1):15.2e}", flush=True)
 
 
+def _paper_materials() -> dict:
+    """Case -> the materials the paper uses for it (deto_newton.paper.plan); lin for the other cases."""
+    from deto_newton.paper.plan import BEAM, GRID_MATERIALS, SETTLEMENT, TOP, TOP_MATERIALS
+
+    return {TOP: TOP_MATERIALS, SETTLEMENT: GRID_MATERIALS, BEAM: GRID_MATERIALS,
+            **{name: ("lin",) for name in _case_names() if name not in (TOP, SETTLEMENT, BEAM)}}
+
+
+def leash(ratios):
+    """Cold paths with ``abort_off_branch`` off (each increment converged, then tested for having
+    left the branch) and on (the default: stopped once an iterate is LEASH_RATIO predictor steps
+    from the predictor; ``ratios``: the values of LEASH_RATIO to run), side by side: the column in
+    void, the uniform and the table's design of the main job, and every case's initial design
+    (χ = f) with each material the paper uses for it."""
+    from solvers import newton
+    from solvers.newton import quasistatic
+
+    scene = main_job_scene()
+    island = _column_in_void()
+    table = table_design(scene)
+    analyses = [("column in void", lambda **o: newton.solve(island, fallback=None, estimate_eigenvalue=False, **o)),
+                ("main job, uniform χ = 0.3", lambda **o: dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, **o)),
+                ("main job, the table's design",
+                 lambda **o: dn.analyze(scene, chi=table, estimate_eigenvalue=False, **o))]
+    for name, materials in _paper_materials().items():
+        case = {material: dn.load_case(name, material=material) for material in materials}
+        analyses += [(f"{name} {material}, χ = f",
+                      lambda material=material, **o: dn.analyze(case[material], estimate_eigenvalue=False, **o))
+                     for material in materials]
+    default = quasistatic.LEASH_RATIO
+    print(f"{'analysis':>40} {'leash':>6} {'time s':>7} {'it':>6} {'left-branch':>11} {'snaps':>5}  U kN·mm, "
+          f"relative change of U and R against off")
+    for label, analyse in analyses:
+        off = None
+        for ratio in (None, *ratios):
+            quasistatic.LEASH_RATIO = default if ratio is None else ratio
+            t0 = time.perf_counter()
+            res = analyse(abort_off_branch=ratio is not None)
+            seconds = time.perf_counter() - t0
+            off = off or res
+            left = res.stats["increment_failures"].get("left-branch", 0)
+            print(f"{label:>40} {'off' if ratio is None else f'{ratio:g}':>6} {seconds:7.1f} {res.iterations:6d} "
+                  f"{left:11d} {len(res.events):5d}  {res.energy:.12g}  {abs(res.energy / off.energy - 1):.1e} "
+                  f"{abs(res.reaction / off.reaction - 1):.1e}  {res.reason}, stable {res.stable}", flush=True)
+    quasistatic.LEASH_RATIO = default
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "trust",
-                                           "warm"))
+                                           "warm", "leash"))
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
                         help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
     parser.add_argument("--figure", help="rates: write energy and reaction against rate to this PNG")
     parser.add_argument("--design", help="increments: an .npz with a chi array to table instead (see above)")
     parser.add_argument("--steps", type=int, default=6, help="warm: OC steps of the main job")
+    parser.add_argument("--ratios", type=float, nargs="+", default=[4.0],
+                        help="leash: values of solvers.newton.quasistatic.LEASH_RATIO to run (default 4, the default)")
     args = parser.parse_args()
     if args.part == "protocols":
         protocols()
@@ -290,6 +340,8 @@ def main():
         trust()
     elif args.part == "warm":
         warm(args.steps)
+    elif args.part == "leash":
+        leash(args.ratios)
     else:
         rates(args.solvers, args.slow, args.figure)
 

@@ -120,6 +120,24 @@ def test_a_branch_left_between_levels_is_found_and_every_increment_ends_in_one_s
         np.testing.assert_allclose(res.displacements, results[0].displacements, rtol=0, atol=1e-7)
 
 
+def test_an_increment_off_the_branch_is_stopped_before_it_converges_to_the_same_state():
+    """abort_off_branch (the default): an increment whose iterate has moved LEASH_RATIO predictor
+    steps from the predictor is halved at once instead of converged and then found to have jumped.
+    On the 45 × 15 scene above: the same first snap, as many snaps and the same state, in fewer
+    iterations (592 against 683). Where the second snap is located depends on the path's history
+    (λ 0.6008 at increment 0.05, 0.6062 at 0.025 with the option off, 0.6031 with it on)."""
+    scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
+    off = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, abort_off_branch=False)
+    on = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False)
+    assert on.converged and off.converged and on.stable is True and off.stable is True
+    assert on.stats["increment_failures"].get("left-branch", 0) > 0
+    assert "left-branch" not in off.stats["increment_failures"]
+    np.testing.assert_allclose(on.displacements, off.displacements, rtol=0, atol=1e-7)
+    assert [e.kind for e in on.events] == [e.kind for e in off.events]
+    assert abs(on.events[0].load_factor - off.events[0].load_factor) <= 1e-3
+    assert on.iterations < off.iterations
+
+
 def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
     scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
     first = dn.analyze(scene, chi=0.3)
@@ -210,6 +228,8 @@ def test_bad_path_options_are_named():
         newton.solve(problem, warm_start=np.zeros(problem.n_dofs))
     with pytest.raises(ValueError, match=r"warm_path must be \(40, 8\)"):
         newton.solve(problem, warm_path=np.zeros((3, 8)))
+    with pytest.raises(ValueError, match="abort_off_branch"):
+        newton.solve(problem, abort_off_branch="yes")
 
 
 @pytest.mark.parametrize("case, material", [("three_support_top", "weak"), ("three_support_settlement", "weak")])

@@ -58,6 +58,7 @@ class Context:
     convergence: Convergence | None = None
     iteration_limit: int | None = None  # counts.iterations at which to stop (None: options.max_iterations)
     rtol: float | None = None  # residual tolerance now (None: options.rtol)
+    leash: object = None  # callable(point) -> bool: True once an iterate has left the branch (quasistatic._leash)
 
 
 def check_convergence(ctx: Context, point: Point, decrement: float) -> tuple[float, float, float]:
@@ -164,6 +165,8 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         remaining = -0.5 * slope * max(0.0, 1.0 - alpha * cap) ** 2
         taken = trial.u - point.u
         point = trial
+        if ctx.leash is not None and ctx.leash(point):
+            raise Failure("left-branch", "an iterate moved farther from the predictor than the predictor's step")
         r = model.residual(point)
         rnorm_new = float(np.max(np.abs(r[free])))
         scale_new = model.force_scale(point)

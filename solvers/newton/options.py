@@ -25,6 +25,7 @@ class NewtonOptions:
     protocol: str = "path"  # "path" or "continuation"
     path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
     locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
+    abort_off_branch: bool = True  # stop a path increment once an iterate has left the branch (quasistatic._solve_at)
     level_iterations: int = 2000  # Newton iterations per load level of the path (sub-increments included)
     snap_iterations: int = 200  # Newton iterations to settle after a snap (then L-BFGS, then as many again)
     certify: bool = True  # stability certificate of the final state (the path certifies every level)
@@ -75,4 +76,4 @@ class NewtonOptions:
         require_positive(self, "path_increment", "locate_tolerance", "certificate_tolerance", "level_rtol")
         require(self, "path_increment", self.path_increment <= 1, "must be <= 1")
         require_count(self, "snap_iterations", "level_iterations")
-        require_bool(self, "certify", "estimate_eigenvalue")
+        require_bool(self, "certify", "estimate_eigenvalue", "abort_off_branch")

@@ -22,7 +22,10 @@ out of ``max_increment_iterations`` the same way is converged by L-BFGS and Newt
 predictor (:func:`_rescue`). Every converged level is checked for having left the branch
 (:func:`_jumped`: Newton's or L-BFGS's correction larger than the predictor's step, or the
 reaction dropping): such an increment is retried in halves down to ``locate_tolerance``, so a
-descent cannot carry the path through a loss of stability unseen, and where the branch is
+descent cannot carry the path through a loss of stability unseen. An increment larger than that
+is stopped as soon as an iterate is that far from the predictor ("left-branch"), rather than
+converged into the state it would be discarded for: on the main job's designs such increments
+took 36–65 % of a cold path's iterations (``bench_quasistatic.py leash``). Where the branch is
 left within that tolerance the structure falls along the unstable mode at the predictor
 (:func:`_leave`), which makes the outcome at a symmetric bifurcation independent of round-off.
 """
@@ -44,6 +47,7 @@ FALL_ITERATIONS = 20_000  # L-BFGS iterations of one fall
 FALL_RTOL = 1e-6  # L-BFGS stops at max|r_f| ≤ this × the force scale; Newton converges from there
 JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor's: the branch was left
 JUMP_RATIO = 1.0  # Newton's correction larger than the predictor's step (κ-weighted Δδ): the branch was left
+LEASH_RATIO = 4.0  # an iterate this many predictor steps from the predictor: stop the increment (_solve_at)
 TIE_RTOL = 1e-6  # the two sides of a mode lower Π alike to this (relative): a symmetric bifurcation
 MOVED_PARTICLES = 10  # particles listed per snap event
 WARM_FAILURES = 2  # warm levels failing in a row after which the rest of the path loads from its own states
@@ -112,16 +116,26 @@ def _check_warm_path(warm_path, levels: np.ndarray, n_dofs: int):
 
 
 def _solve_at(session: Session, history, lam: float, start: Point | None, budget_end: int,
-              iterations: int | None = None) -> Point:
+              iterations: int | None = None, leash=None) -> Point:
     """Newton at load factor ``lam`` from ``start`` (or the predictor from ``history``), at most
-    ``iterations`` (default max_increment_iterations)."""
+    ``iterations`` (default max_increment_iterations). ``leash``: (κ weights, the last converged
+    point) to stop with Failure("left-branch") as soon as an iterate is farther from the predictor
+    than the predictor's own step: the first test of :func:`_jumped`, which the converged point
+    would fail."""
     ctx = session.ctx
     ctx.counts.increment_attempts += 1
     if start is None:
         start = predict(ctx, history, lam)
     ctx.iteration_limit = budget_end
-    point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
-                       iterations or session.opts.max_increment_iterations)
+    if leash is not None:
+        weights, previous = leash
+        reach = LEASH_RATIO * _weighted_move(weights, start, previous)
+        ctx.leash = lambda point: _weighted_move(weights, point, start) > reach
+    try:
+        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
+                           iterations or session.opts.max_increment_iterations)
+    finally:
+        ctx.leash = None
     return start, point
 
 
@@ -145,14 +159,19 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
         if warm_u is not None and trial_lam == target:
             start = warm_point(session.problem, ctx.model, warm_u, trial_lam)
             session.extras["warm_start"] = "path"
+        leashed = opts.abort_off_branch and start is None and step > opts.locate_tolerance
+        leash = (weights, point) if leashed else None
         try:
             predicted, trial = _solve_at(session, history, trial_lam, start, budget_end,
-                                         opts.warm_iterations if start is not None else None)
+                                         opts.warm_iterations if start is not None else None, leash)
         except Failure as failure:
             ctx.lin.invalidate()
             if failure.reason in ("max-iterations", "callback"):
                 raise
             ctx.counts.failed(failure.reason)
+            if failure.reason == "left-branch":  # what _jumped would find once it converged: a smaller increment
+                step *= 0.5
+                continue
             ctx.monitor.note(f"load factor {trial_lam:.4f} from {lam:.4f} failed ({failure})")
             if start is not None:
                 warm_u, warm_failed = None, True  # the neighbour's state did not lead here: load from our own
@@ -329,10 +348,7 @@ def _jumped(session: Session, weights: np.ndarray, previous: Point, predicted: P
     converged one far below the predictor's, which follows the branch (a stiffening material's
     reaction rises above a tangent prediction: no drop).
     """
-    def weighted_move(a: Point, b: Point) -> float:
-        return float(np.max(weights * np.abs(a.state.delta - b.state.delta), initial=0.0))
-
-    if weighted_move(converged, predicted) > JUMP_RATIO * weighted_move(predicted, previous):
+    if _weighted_move(weights, converged, predicted) > JUMP_RATIO * _weighted_move(weights, predicted, previous):
         return True
     problem, model = session.problem, session.ctx.model
     if not len(problem.prescribed_dofs) or not np.any(problem.prescribed_mm != 0):
@@ -341,6 +357,11 @@ def _jumped(session: Session, weights: np.ndarray, previous: Point, predicted: P
                  for p in (previous, predicted, converged)]
     scale = max(abs(r) for r in reactions)
     return scale > 0 and reactions[1] - reactions[2] > JUMP_RTOL * scale
+
+
+def _weighted_move(weights: np.ndarray, a: Point, b: Point) -> float:
+    """The largest change of a bond's elongation between ``a`` and ``b``, weighted by κ (mm)."""
+    return float(np.max(weights * np.abs(a.state.delta - b.state.delta), initial=0.0))
 
 
 def _leave(session: Session, lam: float, predicted: Point, landed: Point):
