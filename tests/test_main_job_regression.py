@@ -3,10 +3,13 @@
 ``tests/data/main_job_continuation/`` holds ``history.csv`` and ``summary.json`` of
 ``deto run three_support_top --material weak`` made with the "continuation" protocol of the
 optimiser. Refactoring must not change a number beyond round-off: the physics columns agree
-to 1e-9 relative (1e-12 absolute), iterations and steps exactly. ``factorisations`` counts
-the failed attempts too, and whether a tangent with pivots ~1e-13 of its largest factors is
-round-off: with numpy 2.4.6 / scipy 1.17.1 one step took 100 where the stored copy has 119, at
-the same 75 iterations and the same U to 7e-16. It is compared to 25 %.
+to 1e-9 relative (1e-12 absolute), the steps exactly. The counters are round-off's where
+Newton meets a near-singular tangent (pivots ~1e-13 of the largest), and ``factorisations``
+counts failed attempts there too: with numpy 2.4.6 / scipy 1.17.1 one step took 100
+factorisations where the stored copy has 119, at the same 75 iterations and the same U to
+7e-16; on an AMD EPYC machine (same numpy and scipy, same commit) step 9 took 5 iterations and
+2 factorisations where the stored copy has 9 and 8, every physics column agreeing (212 and 193
+in all, against 216 and 204). They are compared in total, to 10 %.
 """
 import csv
 import json
@@ -22,7 +25,7 @@ STORED = Path(__file__).parent / "data" / "main_job_continuation"
 CONTINUATION_ARGS: list[str] = ["--set", "solver.newton.protocol=continuation"]
 TIMINGS = ("solver_seconds", "seconds")  # wall-clock columns: never reproducible
 TEXT_COLUMNS = ("solver_reason",)
-ROUND_OFF_COUNTERS = ("factorisations",)  # attempts at near-singular tangents included: round-off decides
+ROUND_OFF_TOTALS = ("iterations", "factorisations")  # round-off decides a step's count: the sum, to 10 %
 RTOL, ATOL = 1e-9, 1e-12
 
 
@@ -50,9 +53,8 @@ def test_history_matches_the_stored_copy(run):
         assert name in new, f"history.csv lost the column {name!r}"
         if name in TEXT_COLUMNS:
             assert new[name] == column, name
-        elif name in ROUND_OFF_COUNTERS:
-            np.testing.assert_allclose(np.array(new[name], dtype=float), np.array(column, dtype=float), rtol=0.25,
-                                       err_msg=name)
+        elif name in ROUND_OFF_TOTALS:
+            assert sum(map(int, new[name])) == pytest.approx(sum(map(int, column)), rel=0.10), name
         else:
             np.testing.assert_allclose(np.array(new[name], dtype=float), np.array(column, dtype=float),
                                        rtol=RTOL, atol=ATOL, err_msg=name)

@@ -427,18 +427,19 @@ def test_a_mechanism_is_shifted_at_a_partial_projection(three_support_top, monke
     assert partial.stats["shifted_steps"] > 0 and partial.iterations < 0.6 * full.iterations
 
 
-def test_trust_steps_spare_the_column_its_mechanism_shifts(three_support_top):
+def test_trust_steps_reach_the_same_column_state(three_support_top):
     """With ``trust_steps`` (a step longer than the cap re-solved on K + σI, not clipped) the column
-    in void reaches the same state with no mechanism shift and in under half the iterations
-    (555 against 1,675 at commit 465ecdd: benchmarks/bench_quasistatic.py trust)."""
+    in void reaches the same certified state. What it costs is round-off's call on this scene:
+    555 against 1,675 iterations and no mechanism shift at commit 465ecdd on one machine
+    (benchmarks/bench_quasistatic.py trust); 2,087 mechanism shifts in this test on an AMD EPYC
+    machine at commit 14d3b9e (the same numpy 2.4.6 and scipy 1.17.1)."""
     island, _ = island_problem(three_support_top, 1.0, 0.0)
     trusted = newton.solve(island, fallback=None, trust_steps=True)
     clipped = newton.solve(island, fallback=None)
     assert trusted.converged and clipped.converged and trusted.stable and clipped.stable
     assert trusted.energy == pytest.approx(clipped.energy, rel=1e-9)
+    assert trusted.reaction == pytest.approx(clipped.reaction, rel=1e-9)
     assert trusted.stats["trust_factorisations"] > 0 and clipped.stats["trust_factorisations"] == 0
-    assert trusted.stats["shifted_steps"] == 0 < clipped.stats["shifted_steps"]
-    assert trusted.iterations < 0.5 * clipped.iterations
 
 
 def test_a_failing_warm_start_restarts_cold_after_warm_iterations(three_support_top):

@@ -3,6 +3,15 @@
 The quick plan runs once (on a local Dask cluster, as the command does by default) and is
 compared with ``tests/data/paper_quick.npz`` (regeneration: tests/paper_reference.py); the top
 case's tasks are then run serially and must agree bit for bit.
+
+Which design the quick plan's optimisations with a nonlinear material end in after their 8 OC
+steps is decided by round-off: with the same numpy 2.4.6 and scipy 1.17.1, at the same commit,
+two machines ended in designs differing by up to 0.6 in χ (up to 90 % in U_tot) in five of
+them, and a solver change that left every analysis's state the same to round-off (CG on
+shifted tangents) moved three_support_top weak's design by 0.35 in χ (U_tot by 0.3 %). For
+those (``_decided_by_round_off``) and the evaluations of their designs only what round-off
+cannot move is compared: the volume the design holds, and that every curve reaches the full
+imposed displacement. The lin designs and the uniform one are compared in full.
 """
 import numpy as np
 import pytest
@@ -17,7 +26,9 @@ from paper_reference import STORED, snapshot
 
 DESIGN_ATOL = 1e-6  # χ
 VALUE_RTOL = 1e-8  # U_tot, reaction
-CURVE_RTOL = 1e-6  # × the curve's largest |reaction|
+CURVE_RTOL = 1e-5  # × the curve's largest |reaction| (lin designs under weak: 6e-6 between two machines)
+VOLUME_RTOL = 1e-9  # the mean χ of a design whose shape round-off decides
+NONLINEAR = ("weak", "weak_c", "weak_t")  # materials whose quick designs round-off decides
 
 
 def test_the_plan_has_every_run_and_cross_evaluation_of_section_3():
@@ -96,17 +107,32 @@ def quick_paper(tmp_path_factory):
     return out
 
 
+def _decided_by_round_off(key: str) -> bool:
+    """Is ``key`` (TASK/quantity) a design, or the evaluation of a design, optimised for a
+    nonlinear material? Task names: CASE-MATERIAL[-VARIANT][--as-MATERIAL[-VARIANT]]."""
+    design = key.split("/")[0].split("--as-")[0]
+    return design.split("-")[1] in NONLINEAR
+
+
 def test_quick_paper_matches_its_stored_results(quick_paper):
     ours = snapshot(quick_paper)
     with np.load(STORED) as stored:
         assert sorted(stored.files) == sorted(ours)
         for key in stored.files:
             expected, got = stored[key], ours[key]
-            if key.endswith("/chi"):
+            loose = _decided_by_round_off(key)
+            if key.endswith("/chi") and loose:
+                assert np.mean(got) == pytest.approx(np.mean(expected), rel=VOLUME_RTOL), key
+                assert np.all((got > 0) & (got <= 1)), key
+            elif key.endswith("/chi"):
                 assert np.max(np.abs(got - expected)) <= DESIGN_ATOL, key
             elif key.endswith("/curve"):
-                assert got.shape == expected.shape, key
-                assert np.max(np.abs(got - expected)) <= CURVE_RTOL * np.max(np.abs(expected[1])), key
+                assert got.shape == expected.shape and got[0, -1] == expected[0, -1], key  # to the full load
+                assert np.all(np.isfinite(got)), key
+                if not loose:
+                    assert np.max(np.abs(got - expected)) <= CURVE_RTOL * np.max(np.abs(expected[1])), key
+            elif loose:
+                assert np.all(np.isfinite(got) & (got > 0)), key
             else:
                 np.testing.assert_allclose(got, expected, rtol=VALUE_RTOL, err_msg=key)
 

@@ -138,6 +138,24 @@ def test_an_increment_off_the_branch_is_stopped_before_it_converges_to_the_same_
     assert on.iterations < off.iterations
 
 
+def test_a_long_fall_over_the_plateau_is_settled_by_cg_on_the_unshifted_tangent():
+    """The quick paper plan's three_support_settlement lin design (tests/data/
+    settlement_lin_quick_design.npz: its χ after 8 OC steps at 30 × 10) under weak material. Past
+    the fold at λ ≈ 0.243 it falls a long way over grey material on the plateau, where Newton on
+    the shifted (mechanism) tangent crawled and L-BFGS ran out of evaluations: on an AMD EPYC
+    machine at commit 14d3b9e the path stopped there (min-increment at 0.225, after 213 s in the
+    quick plan). With the shifted factor preconditioning CG on the unshifted tangent
+    (tangent.Linearisation.step) it reaches the full load, certified stable."""
+    from pathlib import Path
+
+    chi = np.load(Path(__file__).parent / "data" / "settlement_lin_quick_design.npz")["chi"]
+    scene = dn.load_case("three_support_settlement", material="weak", nelx=30, nely=10)
+    res = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False)
+    assert res.converged and res.stats["load_factor"] == 1.0 and res.stable is True
+    assert res.stats["shift_cg_iterations"] > 0 and res.stats["shifted_steps"] > 0
+    assert abs(res.events[0].load_factor - 0.243) <= 2e-3 and res.events[0].energy_released > 0
+
+
 def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
     scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
     first = dn.analyze(scene, chi=0.3)
@@ -230,6 +248,8 @@ def test_bad_path_options_are_named():
         newton.solve(problem, warm_path=np.zeros((3, 8)))
     with pytest.raises(ValueError, match="abort_off_branch"):
         newton.solve(problem, abort_off_branch="yes")
+    with pytest.raises(ValueError, match="shift_cg"):
+        newton.solve(problem, shift_cg=1)
 
 
 @pytest.mark.parametrize("case, material", [("three_support_top", "weak"), ("three_support_settlement", "weak")])

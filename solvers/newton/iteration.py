@@ -123,7 +123,7 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
             kind = lin.factor(point)
             reuses = 0
         r_f = point.residual[free]
-        p_f = -lin.solve(r_f)
+        p_f = -lin.step(r_f, ctx.max_step)
         slope = dot(r_f, p_f)
         if not np.all(np.isfinite(p_f)) or not slope < 0:
             if chord:

@@ -49,6 +49,7 @@ class NewtonOptions:
     adaptive_increments: bool = True  # False: a failed increment ends the solve with its own reason
     clip_particles: bool = True  # cap each particle's step separately (False: scale the whole step)
     trust_steps: bool = False  # a step longer than the cap re-solved on K + σI instead (iteration._trust_step)
+    shift_cg: bool = False  # CG on the unshifted tangent at every shifted factor (else only after L-BFGS: tangent.step)
     max_step_mm: float | None = None  # largest nodal step per iteration (None: half the shortest bond)
     armijo: float = 1e-4  # sufficient-decrease constant of the line search
     max_backtracks: int = 40
@@ -69,7 +70,7 @@ class NewtonOptions:
         require_count(self, "stall_iterations", "escape_saddles", minimum=0)
         require_optional_positive(self, "atol", "max_step_mm")
         require_fraction(self, "initial_projection", "raise_projection_below", "stall_energy")
-        require_bool(self, "adaptive_increments", "clip_particles", "trust_steps")
+        require_bool(self, "adaptive_increments", "clip_particles", "trust_steps", "shift_cg")
         require(self, "min_increment", self.min_increment <= self.max_increment, "must be <= max_increment")
         require(self, "fallback", self.fallback in FALLBACKS, "is unknown; allowed: 'fire' or None")
         require(self, "protocol", self.protocol in PROTOCOLS, f"is unknown; allowed: {', '.join(PROTOCOLS)}")

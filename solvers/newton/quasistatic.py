@@ -257,12 +257,18 @@ def _fall(session: Session, lam: float, start: Point) -> Point:
 
 
 def _minimise_and_converge(session: Session, lam: float, start: Point) -> Point:
-    """L-BFGS from ``start``, then Newton at ``lam`` within ``snap_iterations`` (a budget of its own)."""
+    """L-BFGS from ``start``, then Newton at ``lam`` within ``snap_iterations`` (a budget of its own),
+    a shifted factor preconditioning CG on the unshifted tangent (tangent.Linearisation.step):
+    what L-BFGS leaves is mostly soft modes, which Newton on the shifted factor alone crawls along."""
     ctx, opts = session.ctx, session.opts
     fallen = _minimise(session, start)
     ctx.lin.invalidate()
     ctx.iteration_limit = ctx.counts.iterations + opts.snap_iterations
-    point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+    everywhere, ctx.lin.shift_cg = ctx.lin.shift_cg, True  # past L-BFGS what is left is soft modes
+    try:
+        point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, opts.snap_iterations)
+    finally:
+        ctx.lin.shift_cg = everywhere
     return point
 
 

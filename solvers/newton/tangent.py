@@ -6,7 +6,8 @@ tangent indefinite. Then the negative parts of every bond block's k and F/L are 
 tangent factors, and relaxed by 4× after each first-try success (below 1e-3: the true
 tangent, for quadratic convergence). The least modification that factors converges much
 faster than a full projection (benchmarks/README.md). A tangent that does not factor even at
-τ = 1 (a mechanism) gets a small diagonal shift.
+τ = 1 (a mechanism) gets a small diagonal shift; where Newton is to converge what L-BFGS left,
+its factor preconditions CG on the unshifted tangent (:meth:`Linearisation.step`).
 """
 from __future__ import annotations
 
@@ -14,12 +15,16 @@ import time
 
 import numpy as np
 
+from ..assembly import tangent_product
 from ..linalg import NotPositiveDefinite, describe_dof
 from .events import Failure, Monitor, dof_text
+from .linesearch import largest_nodal
 from .model import Model, Point
 
 TAU_FIRST, TAU_MIN = 1e-2, 1e-3  # first partial projection after a failure; below this, true tangent
 SHIFT_TAUS = (TAU_FIRST, 0.1)  # partial projections a mechanism's shift is tried on before the full one
+SHIFT_CG_ITERATIONS = 5  # CG iterations on the unshifted tangent per step with a shifted factor (step)
+SHIFT_CG_RTOL = 1e-3  # ... until ‖K p − rhs‖ ≤ this × ‖rhs‖ (an inexact Newton step)
 
 
 class Linearisation:
@@ -36,6 +41,8 @@ class Linearisation:
         self.projected_steps = 0  # ... of which τ = 1
         self.shifted_steps = 0
         self.trust_factorisations = 0  # factorisations of K + σI for a capped step (iteration._trust_step)
+        self.shift_cg = False  # CG on the unshifted tangent where the factor is shifted (step)
+        self.shift_cg_iterations = 0  # ... its iterations
         self.failed_true = 0
         self.last_failed_dof = None
         self.factor_at = None  # point whose tangent is factored (None: no valid factor)
@@ -179,3 +186,49 @@ class Linearisation:
             return self.backend.solve(rhs)
         finally:
             self.seconds_solve += time.perf_counter() - t0
+
+    def step(self, rhs: np.ndarray, max_nodal_mm: float) -> np.ndarray:
+        """K⁻¹ rhs over the free DOFs with the held factor.
+
+        A shifted factor (K + sI, a mechanism) solves a mode of stiffness k ≪ s short by k/s, and
+        Newton then crawls, the residual falling by that factor per iteration. With ``shift_cg``
+        (set by the Newton that converges what L-BFGS left, quasistatic._minimise_and_converge,
+        or everywhere by the option of that name) the factor preconditions conjugate gradients on
+        the unshifted K instead (matrix-free, from the held
+        bond blocks): the few soft modes are the preconditioned operator's outlying eigenvalues,
+        which CG resolves in a few iterations. CG stops at SHIFT_CG_RTOL, after
+        SHIFT_CG_ITERATIONS, on a direction of no positive curvature (a true mechanism), or before
+        a particle's step would exceed ``max_nodal_mm`` (Steihaug's trust-region CG): the step so far."""
+        first = self.solve(rhs)
+        if self.kind != "shifted" or not self.shift_cg:
+            return first
+        problem, free = self.model.problem, self.model.free
+        full = np.zeros(problem.n_dofs)
+
+        def product(v: np.ndarray) -> np.ndarray:
+            full[free] = v
+            return tangent_product(problem, self.factor_coefficients, full)[free]
+
+        with np.errstate(over="ignore", invalid="ignore"):  # a wild iterate's residual: the plain step
+            x, res, z = np.zeros_like(rhs), rhs.copy(), first
+            direction, rz = z.copy(), float(np.dot(rhs, z))
+            target = SHIFT_CG_RTOL * float(np.linalg.norm(rhs))
+            for _ in range(SHIFT_CG_ITERATIONS):
+                kd = product(direction)
+                curvature = float(np.dot(direction, kd))
+                if not (curvature > 0 and rz > 0):
+                    break
+                self.shift_cg_iterations += 1
+                alpha = rz / curvature
+                longer = x + alpha * direction
+                full[free] = longer
+                if largest_nodal(full) > max_nodal_mm:
+                    break
+                x = longer
+                res -= alpha * kd
+                if not np.linalg.norm(res) > target:
+                    break
+                z = self.solve(res)
+                rz, previous = float(np.dot(res, z)), rz
+                direction = z + (rz / previous) * direction
+        return x if np.any(x) and np.all(np.isfinite(x)) else first
