@@ -293,9 +293,9 @@ def leash(ratios):
                 ("main job, the table's design",
                  lambda **o: dn.analyze(scene, chi=table, estimate_eigenvalue=False, **o))]
     for name, materials in _paper_materials().items():
-        case = {material: dn.load_case(name, material=material) for material in materials}
         analyses += [(f"{name} {material}, χ = f",
-                      lambda material=material, **o: dn.analyze(case[material], estimate_eigenvalue=False, **o))
+                      lambda case=dn.load_case(name, material=material), **o:
+                      dn.analyze(case, estimate_eigenvalue=False, **o))
                      for material in materials]
     default = quasistatic.LEASH_RATIO
     print(f"{'analysis':>40} {'leash':>6} {'time s':>7} {'it':>6} {'left-branch':>11} {'snaps':>5}  U kN·mm, "
