@@ -6,7 +6,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: 
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
-     .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection
+     .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection, and shift_cg
      .venv/bin/python benchmarks/bench_quasistatic.py trust         # trust_steps: K + σI against clipped (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
      .venv/bin/python benchmarks/bench_quasistatic.py leash [--ratios 2 4 8]  # abort_off_branch: increments stopped once off the branch (~3 min per ratio)
@@ -169,24 +169,31 @@ def settings():
 
 def shifts():
     """One cold path analysis with a mechanism's shift on partially projected tangents (the default,
-    solvers.newton.tangent.SHIFT_TAUS) and on the full projection only, on the table's design,
-    the uniform design and the slender column in void of tests/test_newton.py."""
+    solvers.newton.tangent.SHIFT_TAUS), on the full projection only, and with CG on the unshifted
+    tangent at every shifted factor (``shift_cg``; by default only after L-BFGS), on the table's
+    design, the uniform design and the slender column in void of tests/test_newton.py."""
     from solvers import newton
     from solvers.newton import tangent
 
     scene = main_job_scene()
     island = _column_in_void()
-    analyses = [("the table's design", lambda: dn.analyze(scene, chi=table_design(scene), estimate_eigenvalue=False)),
-                ("uniform χ = 0.3", lambda: dn.analyze(scene, chi=0.3, estimate_eigenvalue=False)),
+    table = table_design(scene)
+    analyses = [("the table's design", lambda **o: dn.analyze(scene, chi=table, estimate_eigenvalue=False, **o)),
+                ("uniform χ = 0.3", lambda **o: dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, **o)),
                 ("column in void, increment 0.0125",
-                 lambda: newton.solve(island, fallback=None, path_increment=0.0125, estimate_eigenvalue=False))]
+                 lambda **o: newton.solve(island, fallback=None, path_increment=0.0125, estimate_eigenvalue=False,
+                                          **o)),
+                ("column in void, increment 0.025",
+                 lambda **o: newton.solve(island, fallback=None, estimate_eigenvalue=False, **o))]
     default = tangent.SHIFT_TAUS
     print(f"{'scene':>34} {'shift on':>18} {'time s':>7} {'it':>6} {'fact':>6} {'L-BFGS it':>9}  result")
+    rules = (("partial (default)", default, False), ("full projection", (), False),
+             ("partial, shift_cg", default, True))
     for label, analyse in analyses:
-        for name, taus in (("partial (default)", default), ("full projection", ())):
+        for name, taus, cg in rules:
             tangent.SHIFT_TAUS = taus
             t0 = time.perf_counter()
-            res = analyse()
+            res = analyse(shift_cg=cg)
             print(f"{label:>34} {name:>18} {time.perf_counter() - t0:7.1f} {res.iterations:6d} "
                   f"{res.factorisations:6d} {res.stats.get('lbfgs_iterations', 0):9d}  {describe(res)}", flush=True)
     tangent.SHIFT_TAUS = default
