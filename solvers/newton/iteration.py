@@ -166,7 +166,7 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         taken = trial.u - point.u
         point = trial
         if ctx.leash is not None and ctx.leash(point):
-            raise Failure("left-branch", "an iterate moved farther from the predictor than the predictor's step")
+            raise Failure("left-branch", "an iterate left the predictor's neighbourhood (quasistatic.LEASH_RATIO)")
         r = model.residual(point)
         rnorm_new = float(np.max(np.abs(r[free])))
         scale_new = model.force_scale(point)

@@ -23,9 +23,9 @@ predictor (:func:`_rescue`). Every converged level is checked for having left th
 (:func:`_jumped`: Newton's or L-BFGS's correction larger than the predictor's step, or the
 reaction dropping): such an increment is retried in halves down to ``locate_tolerance``, so a
 descent cannot carry the path through a loss of stability unseen. An increment larger than that
-is stopped as soon as an iterate is that far from the predictor ("left-branch"), rather than
-converged into the state it would be discarded for: on the main job's designs such increments
-took 36–65 % of a cold path's iterations (``bench_quasistatic.py leash``). Where the branch is
+is stopped as soon as an iterate is LEASH_RATIO predictor steps from the predictor
+("left-branch"), rather than converged into the state it would be discarded for: 19–32 % fewer
+iterations on the main job's cold paths, the same states (``bench_quasistatic.py leash``). Where the branch is
 left within that tolerance the structure falls along the unstable mode at the predictor
 (:func:`_leave`), which makes the outcome at a symmetric bifurcation independent of round-off.
 """
@@ -120,8 +120,8 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
     """Newton at load factor ``lam`` from ``start`` (or the predictor from ``history``), at most
     ``iterations`` (default max_increment_iterations). ``leash``: (κ weights, the last converged
     point) to stop with Failure("left-branch") as soon as an iterate is farther from the predictor
-    than the predictor's own step: the first test of :func:`_jumped`, which the converged point
-    would fail."""
+    than LEASH_RATIO times the predictor's own step, in the measure of :func:`_jumped`'s first
+    test, which the converged point would then fail."""
     ctx = session.ctx
     ctx.counts.increment_attempts += 1
     if start is None:
