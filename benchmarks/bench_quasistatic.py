@@ -172,19 +172,12 @@ def shifts():
     solvers.newton.tangent.SHIFT_TAUS), on the full projection only, and with CG on the unshifted
     tangent at every shifted factor (``shift_cg``; by default only after L-BFGS), on the table's
     design, the uniform design and the slender column in void of tests/test_newton.py."""
-    from solvers import newton
     from solvers.newton import tangent
 
-    scene = main_job_scene()
-    island = _column_in_void()
-    table = table_design(scene)
-    analyses = [("the table's design", lambda **o: dn.analyze(scene, chi=table, estimate_eigenvalue=False, **o)),
-                ("uniform χ = 0.3", lambda **o: dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, **o)),
-                ("column in void, increment 0.0125",
-                 lambda **o: newton.solve(island, fallback=None, path_increment=0.0125, estimate_eigenvalue=False,
-                                          **o)),
-                ("column in void, increment 0.025",
-                 lambda **o: newton.solve(island, fallback=None, estimate_eigenvalue=False, **o))]
+    table, uniform, column = _cold_paths()
+    analyses = [("the table's design", table), ("uniform χ = 0.3", uniform),
+                ("column in void, increment 0.0125", lambda **o: column(path_increment=0.0125, **o)),
+                ("column in void, increment 0.025", column)]
     default = tangent.SHIFT_TAUS
     print(f"{'scene':>34} {'shift on':>18} {'time s':>7} {'it':>6} {'fact':>6} {'L-BFGS it':>9}  result")
     rules = (("partial (default)", default, False), ("full projection", (), False),
@@ -242,6 +235,19 @@ def trust():
               f"{len(opt.history)} steps, U {opt.equilibrium.energy:.10f} kN·mm", flush=True)
 
 
+def _cold_paths():
+    """Cold path analyses, each callable with Newton options: the main job's scene with the table's
+    design and with uniform χ = 0.3, and the column in void (no fallback); no eigenvalue estimate."""
+    from solvers import newton
+
+    scene = main_job_scene()
+    island = _column_in_void()
+    table = table_design(scene)
+    return (lambda **o: dn.analyze(scene, chi=table, estimate_eigenvalue=False, **o),
+            lambda **o: dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, **o),
+            lambda **o: newton.solve(island, fallback=None, estimate_eigenvalue=False, **o))
+
+
 def _column_in_void():
     """tests/test_newton.py's island_problem(column_half_width=1): 40 × 14 weak, χ_min but a solid
     column two particles wide under the plate and a solid disc floating in the void."""
@@ -289,16 +295,11 @@ def leash(ratios):
     from the predictor; ``ratios``: the values of LEASH_RATIO to run), side by side: the column in
     void, the uniform and the table's design of the main job, and every case's initial design
     (χ = f) with each material the paper uses for it."""
-    from solvers import newton
     from solvers.newton import quasistatic
 
-    scene = main_job_scene()
-    island = _column_in_void()
-    table = table_design(scene)
-    analyses = [("column in void", lambda **o: newton.solve(island, fallback=None, estimate_eigenvalue=False, **o)),
-                ("main job, uniform χ = 0.3", lambda **o: dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, **o)),
-                ("main job, the table's design",
-                 lambda **o: dn.analyze(scene, chi=table, estimate_eigenvalue=False, **o))]
+    table, uniform, column = _cold_paths()
+    analyses = [("column in void", column), ("main job, uniform χ = 0.3", uniform),
+                ("main job, the table's design", table)]
     for name, materials in _paper_materials().items():
         analyses += [(f"{name} {material}, χ = f",
                       lambda case=dn.load_case(name, material=material), **o:

@@ -32,8 +32,8 @@ failed_factorisations, analyses (symbolic), final_tangent ("true", "partial", "p
 (0 < τ < 1), shifted_steps, trust_factorisations (of K + σI for a step longer than the
 cap, option trust_steps), shift_cg_iterations (CG on the unshifted tangent where the
 factor was shifted: tangent.Linearisation.step), failed_true_tangents, last_failed_dof
-(particle and direction of the last failed factorisation), linear_solver, warm_start ("none", "used", "failed,
-restarted cold"), seconds_{assembly, evaluation, factorisation, solve}, criterion,
+(particle and direction of the last failed factorisation), linear_solver, warm_start
+("none", "used", "failed, restarted cold"), seconds_{assembly, evaluation, factorisation, solve}, criterion,
 residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback,
 certificate_factorisations and certificate_solves (the stability certificates' work, not in
 the result's factorisations / solves), warm_levels (protocol "path": levels started from the

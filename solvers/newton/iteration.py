@@ -1,6 +1,7 @@
 """The Newton iteration at one load factor: step, line search, convergence test, stall test."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -58,7 +59,7 @@ class Context:
     convergence: Convergence | None = None
     iteration_limit: int | None = None  # counts.iterations at which to stop (None: options.max_iterations)
     rtol: float | None = None  # residual tolerance now (None: options.rtol)
-    leash: object = None  # callable(point) -> bool: True once an iterate has left the branch (quasistatic._leash)
+    leash: Callable[[Point], bool] | None = None  # True once an iterate has left the branch (quasistatic._solve_at)
 
 
 def check_convergence(ctx: Context, point: Point, decrement: float) -> tuple[float, float, float]:

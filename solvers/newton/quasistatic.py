@@ -25,9 +25,10 @@ reaction dropping): such an increment is retried in halves down to ``locate_tole
 descent cannot carry the path through a loss of stability unseen. An increment larger than that
 is stopped as soon as an iterate is LEASH_RATIO predictor steps from the predictor
 ("left-branch"), rather than converged into the state it would be discarded for: 19–32 % fewer
-iterations on the main job's cold paths, the same states (``bench_quasistatic.py leash``). Where the branch is
-left within that tolerance the structure falls along the unstable mode at the predictor
-(:func:`_leave`), which makes the outcome at a symmetric bifurcation independent of round-off.
+iterations on the main job's cold paths, the same states (``bench_quasistatic.py leash``).
+Where the branch is left within that tolerance the structure falls along the unstable mode at
+the predictor (:func:`_leave`), which makes the outcome at a symmetric bifurcation independent
+of round-off.
 """
 from __future__ import annotations
 

@@ -194,11 +194,11 @@ class Linearisation:
         Newton then crawls, the residual falling by that factor per iteration. With ``shift_cg``
         (set by the Newton that converges what L-BFGS left, quasistatic._minimise_and_converge,
         or everywhere by the option of that name) the factor preconditions conjugate gradients on
-        the unshifted K instead (matrix-free, from the held
-        bond blocks): the few soft modes are the preconditioned operator's outlying eigenvalues,
-        which CG resolves in a few iterations. CG stops at SHIFT_CG_RTOL, after
-        SHIFT_CG_ITERATIONS, on a direction of no positive curvature (a true mechanism), or before
-        a particle's step would exceed ``max_nodal_mm`` (Steihaug's trust-region CG): the step so far."""
+        the unshifted K instead (matrix-free, from the held bond blocks): the few soft modes are
+        the preconditioned operator's outlying eigenvalues, which CG resolves in a few
+        iterations. CG stops at SHIFT_CG_RTOL, after SHIFT_CG_ITERATIONS, on a direction of no
+        positive curvature (a true mechanism), or before a particle's step would exceed
+        ``max_nodal_mm`` (Steihaug's trust-region CG): the step so far."""
         first = self.solve(rhs)
         if self.kind != "shifted" or not self.shift_cg:
             return first
