@@ -7,7 +7,8 @@ numbers when the pattern repeats, counts factorisations and solves, and raises
 definite, which Newton uses to switch to the projected tangent. :func:`describe_dof` maps
 that column back to a particle and a direction.
 
-- :class:`Cholmod`: scikit-sparse's CHOLMOD, supernodal LLᵀ (reads the lower triangle).
+- :class:`Cholmod`: scikit-sparse's CHOLMOD (reads the lower triangle): simplicial LDLᵀ up to
+  :data:`SIMPLICIAL_MAX_DOFS` rows, supernodal LLᵀ above (``mode="auto"``).
 - :class:`SuperLU`: scipy's SuperLU in symmetric mode without pivoting, so that the signs of
   U's diagonal are the inertia of the matrix (Sylvester); for comparison.
 """
@@ -16,6 +17,11 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+# Cholmod(mode="auto") factors matrices up to this many rows simplicially (LDLᵀ), larger ones
+# supernodally: on the three_support_top tangents simplicial took 0.56-0.66x the supernodal
+# time up to 4,780 particles (9,500 rows), 0.84x at 10,770 and 1.08-1.33x from 19,160 on
+# (benchmarks/README.md, bench_ordering.py --modes supernodal simplicial).
+SIMPLICIAL_MAX_DOFS = 10_000
 
 def dot(a: np.ndarray, b: np.ndarray) -> float:
     """a·b of 1-D arrays without BLAS.
@@ -85,33 +91,43 @@ class _Backend:
 class Cholmod(_Backend):
     """CHOLMOD (scikit-sparse): symbolic analysis once per pattern, numeric refactorisation per call.
 
-    ``mode="supernodal"`` (default) is an LLᵀ factorisation that stops at the first
-    non-positive pivot; in "simplicial" mode CHOLMOD computes LDLᵀ and the signs of D are
-    checked instead.
+    ``mode="supernodal"`` is an LLᵀ factorisation that stops at the first non-positive pivot;
+    in "simplicial" mode CHOLMOD computes LDLᵀ and the signs of D are checked instead (the
+    pivots stay readable after a failure: :meth:`negative_pivots`). ``"auto"`` (default) is
+    simplicial up to :data:`SIMPLICIAL_MAX_DOFS` rows, supernodal above; ``factor_mode`` says
+    which the current pattern uses.
     """
 
     name = "cholmod"
     triangle = "lower"
+    MODES = ("auto", "supernodal", "simplicial")
 
-    def __init__(self, mode: str = "supernodal", ordering_method: str = "default"):
+    def __init__(self, mode: str = "auto", ordering_method: str = "default"):
         super().__init__()
         from sksparse import cholmod  # imported here so SuperLU works without it
 
+        if mode not in self.MODES:
+            raise ValueError(f"Cholmod mode {mode!r} is unknown; allowed: {', '.join(self.MODES)}")
         self._cholmod = cholmod
         self.mode = mode
         self.ordering_method = ordering_method
+        self.factor_mode = None  # "supernodal" or "simplicial" once a pattern is analysed
         self._factor = None
         self._ok = False
+        self._pivots = None  # D of the last simplicial factorisation, failed or not
 
     def factorize(self, matrix: sp.csc_matrix, shift: float = 0.0):
         """Factor matrix + shift·I; raises NotPositiveDefinite (column in the matrix's numbering)."""
         cholmod = self._cholmod
         if self._factor is None or not self._same_pattern(matrix):
-            self._factor = cholmod.analyze(matrix, mode=self.mode, ordering_method=self.ordering_method)
+            self.factor_mode = self.mode if self.mode != "auto" else (
+                "simplicial" if matrix.shape[0] <= SIMPLICIAL_MAX_DOFS else "supernodal")
+            self._factor = cholmod.analyze(matrix, mode=self.factor_mode, ordering_method=self.ordering_method)
             self.analyses += 1
             self._remember_pattern(matrix)
         self.factorisations += 1
         self._ok = False
+        self._pivots = None
         try:
             self._factor.cholesky_inplace(matrix, beta=shift)
         except cholmod.CholmodNotPositiveDefiniteError as error:
@@ -119,14 +135,19 @@ class Cholmod(_Backend):
             column = getattr(error, "column", None)
             column = int(self._factor.P()[column]) if column is not None else None
             raise NotPositiveDefinite(f"CHOLMOD: matrix not positive definite (column {column})", column) from None
-        if self.mode != "supernodal":
-            d = self._factor.D()
+        if self.factor_mode == "simplicial":
+            self._pivots = d = self._factor.D()
             bad = np.flatnonzero(~(d > 0))
             if bad.size:
                 self.failed_factorisations += 1
                 column = int(self._factor.P()[bad[0]])
                 raise NotPositiveDefinite(f"CHOLMOD: non-positive pivot (column {column})", column)
         self._ok = True
+
+    def negative_pivots(self) -> int | None:
+        """Negative pivots of the last simplicial LDLᵀ (its matrix's eigenvalues below zero, by
+        Sylvester's law), None after a supernodal or an aborted factorisation."""
+        return None if self._pivots is None else int(np.count_nonzero(self._pivots < 0))
 
     @property
     def ready(self) -> bool:

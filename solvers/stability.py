@@ -7,15 +7,17 @@ with its mode:
 
 1. assemble K at u on the workspace's pattern, into a matrix object of its own;
 2. tol = ``relative_tolerance`` × max_i K_ii (kN/mm);
-3. supernodal LLᵀ of K + tol·I: it exists exactly when no eigenvalue is below −tol (method
-   "cholesky-shift", the common case, about the cost of one Newton factorisation);
-4. otherwise a simplicial LDLᵀ of K + tol·I without pivoting: by Sylvester's law of inertia
-   the number of negative pivots of D is the number of eigenvalues of K below −tol (method
-   "ldlt"; CHOLMOD's simplicial LDLᵀ accepts indefinite matrices and only stops on an exactly
-   zero pivot, when the shift is nudged);
+3. a Cholesky factorisation of K + tol·I (:class:`~solvers.linalg.Cholmod`, supernodal LLᵀ or,
+   up to SIMPLICIAL_MAX_DOFS rows, simplicial LDLᵀ): positive pivots exactly when no eigenvalue
+   is below −tol (method "cholesky-shift", the common case, about the cost of one Newton
+   factorisation);
+4. otherwise the negative pivots of a simplicial LDLᵀ of K + tol·I without pivoting (step 3's
+   own where it was simplicial, else one more): by Sylvester's law of inertia their number is
+   the number of eigenvalues of K below −tol (method "ldlt"; CHOLMOD's simplicial LDLᵀ accepts
+   indefinite matrices and only stops on an exactly zero pivot, when the shift is nudged);
 5. the smallest eigenpair: dense ``eigh`` up to :data:`DENSE_LIMIT` free DOFs; above it, the
    smallest Ritz pair of K on a :data:`KRYLOV_STEPS`-dimensional Krylov space of (K + c·I)⁻¹
-   (shift-invert Lanczos with full reorthogonalisation), using a supernodal factor of the
+   (shift-invert Lanczos with full reorthogonalisation), using step 3's factorisation of the
    positive-definite K + c·I: c = tol for a stable state (that factor exists already); for an
    unstable one c is bracketed by bisection on whether K + c·I factors, to |λ_min| < c ≤
    4 × a shift that failed. The value is a Rayleigh quotient, so an upper bound of λ_min:
@@ -152,7 +154,7 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
 
     ``workspace`` (of the problem's pattern) keeps the certificate's factorisations' symbolic
     analyses between calls; ``estimate_eigenvalue=False`` gives the inertia only (one
-    factorisation when stable). ``llt``: a supernodal CHOLMOD backend of the same pattern to
+    factorisation when stable). ``llt``: a CHOLMOD backend of the same pattern to
     factor on instead of the certificate's own (a finished Newton solve's, so that one factor,
     not two, is held: at 10⁶ particles each is ~2 GB); its factor is overwritten. See the
     module docstring for the method and the tolerance.
@@ -181,12 +183,15 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
     tolerance = relative_tolerance * scale if scale > 0 else float(np.finfo(float).tiny)
 
     if llt is None:
-        llt = workspace.backend(LLT_BACKEND, lambda name: Cholmod(mode="supernodal"))
+        llt = workspace.backend(LLT_BACKEND, lambda name: Cholmod())
     try:
         llt.factorize(matrix, shift=tolerance)
         negatives, method = 0, "cholesky-shift"
     except NotPositiveDefinite:
-        negatives, method = _count_negative_pivots(workspace, matrix, tolerance), "ldlt"
+        negatives = llt.negative_pivots()  # a simplicial factor's pivots count them already
+        if negatives is None:
+            negatives = _count_negative_pivots(workspace, matrix, tolerance)
+        method = "ldlt"
 
     value = mode = None
     if estimate_eigenvalue:

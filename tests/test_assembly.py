@@ -167,10 +167,14 @@ def test_backends_solve_and_count(backend):
     assert solver.counters() == {"factorisations": 2, "failed_factorisations": 0, "solves": 2, "analyses": 1}
 
 
-@pytest.mark.parametrize("backend", [Cholmod, SuperLU])
+BACKEND_MAKERS = {"cholmod-supernodal": lambda: Cholmod(mode="supernodal"),
+                  "cholmod-simplicial": lambda: Cholmod(mode="simplicial"), "superlu": SuperLU}
+
+
+@pytest.mark.parametrize("backend", BACKEND_MAKERS)
 def test_backends_name_the_column_that_lost_its_stiffness(backend):
     a, _ = spd_with_negative_pivot(bad=17)
-    solver = backend()
+    solver = BACKEND_MAKERS[backend]()
     matrix = sp.tril(a, format="csc") if solver.triangle == "lower" else a
     with pytest.raises(NotPositiveDefinite) as info:
         solver.factorize(matrix)
@@ -178,6 +182,44 @@ def test_backends_name_the_column_that_lost_its_stiffness(backend):
     assert solver.failed_factorisations == 1 and not solver.ready
     free = np.array([0, 1, 4, 5, 6, 7] + list(range(8, 8 + 60)))
     assert describe_dof(free, 3) == {"column": 3, "dof": 5, "particle": 2, "direction": "y"}
+
+
+def test_cholmod_auto_mode_is_simplicial_up_to_the_size_limit_and_both_modes_solve_alike(monkeypatch):
+    import solvers.linalg as linalg
+
+    a, rng = spd_with_negative_pivot()
+    a = a.tolil()
+    a[17, 17] = 40.0
+    lower = sp.tril(sp.csc_matrix(a), format="csc")
+    b = rng.standard_normal(a.shape[0])
+    solutions = {}
+    for limit, expected in ((a.shape[0], "simplicial"), (a.shape[0] - 1, "supernodal")):
+        monkeypatch.setattr(linalg, "SIMPLICIAL_MAX_DOFS", limit)
+        solver = Cholmod()
+        solver.factorize(lower)
+        assert solver.factor_mode == expected
+        solutions[expected] = solver.solve(b)
+    assert np.allclose(solutions["simplicial"], solutions["supernodal"], rtol=1e-12, atol=1e-14)
+    with pytest.raises(ValueError, match="mode 'llt' is unknown; allowed: auto, supernodal, simplicial"):
+        Cholmod(mode="llt")
+
+
+def test_simplicial_pivots_count_the_negative_eigenvalues_after_a_failure():
+    a, _ = spd_with_negative_pivot(bad=17)
+    a = a.tolil()
+    a[40, 40] = -7.0 * a.shape[0]  # a second direction of negative curvature
+    a = sp.csc_matrix(a)
+    shift = 0.5
+    expected = int(np.count_nonzero(np.linalg.eigvalsh(a.toarray()) < -shift))
+    assert expected == 2
+    solver = Cholmod(mode="simplicial")
+    with pytest.raises(NotPositiveDefinite):
+        solver.factorize(sp.tril(a, format="csc"), shift=shift)
+    assert solver.negative_pivots() == expected
+    supernodal = Cholmod(mode="supernodal")
+    with pytest.raises(NotPositiveDefinite):
+        supernodal.factorize(sp.tril(a, format="csc"), shift=shift)
+    assert supernodal.negative_pivots() is None
 
 
 def test_unknown_backend_is_an_error():

@@ -11,7 +11,10 @@ them, and a solver change that left every analysis's state the same to round-off
 shifted tangents) moved three_support_top weak's design by 0.35 in χ (U_tot by 0.3 %). For
 those (``_decided_by_round_off``) and the evaluations of their designs only what round-off
 cannot move is compared: the volume the design holds, and that every curve reaches the full
-imposed displacement. The lin designs and the uniform one are compared in full.
+imposed displacement. The lin designs and the uniform one are compared in full, up to the
+mirror: every paper case is mirror-symmetric, and a symmetric design that buckles sideways on
+its warm path goes to the side round-off tips it to (doubly_fixed_beam lin came out mirrored
+between CHOLMOD's supernodal and simplicial factorisations; README, "Known limitation").
 """
 import numpy as np
 import pytest
@@ -26,7 +29,11 @@ from paper_reference import STORED, snapshot
 
 DESIGN_ATOL = 1e-6  # χ
 VALUE_RTOL = 1e-8  # U_tot, reaction
-CURVE_RTOL = 1e-5  # × the curve's largest |reaction| (lin designs under weak: 6e-6 between two machines)
+CURVE_RTOL = 1e-5  # × the curve's largest |reaction| (lin designs under weak: ≤ 2.5e-10 between factorisation modes)
+# ...but the settlement lin design under weak falls a long way over the plateau after its snap
+# (tests/test_quasistatic.py) into states round-off picks among: its tail moved 6e-6 between two
+# machines and 1.3e-5 between CHOLMOD's supernodal and simplicial factorisations
+LONG_FALL_CURVES = {"three_support_settlement-lin--as-weak/curve": 1e-4}
 VOLUME_RTOL = 1e-9  # the mean χ of a design whose shape round-off decides
 NONLINEAR = ("weak", "weak_c", "weak_t")  # materials whose quick designs round-off decides
 
@@ -114,6 +121,19 @@ def _decided_by_round_off(key: str) -> bool:
     return design.split("-")[1] in NONLINEAR
 
 
+def _mirror_of(task_name: str) -> np.ndarray:
+    """The particle at each particle's mirror image about mid-span, in the task's lattice."""
+    import deto_newton as dn
+    from scipy.spatial import cKDTree
+
+    task = next(t for t in paper_tasks(PLANS["quick"]) if t.name == task_name)
+    positions = dn.load_case(task.case, **dict(task.overrides)).lattice.positions
+    mirrored = np.c_[positions[:, 0].max() + positions[:, 0].min() - positions[:, 0], positions[:, 1]]
+    distance, index = cKDTree(positions).query(mirrored)
+    assert np.max(distance) < 1e-9, task_name
+    return index
+
+
 def test_quick_paper_matches_its_stored_results(quick_paper):
     ours = snapshot(quick_paper)
     with np.load(STORED) as stored:
@@ -125,12 +145,14 @@ def test_quick_paper_matches_its_stored_results(quick_paper):
                 assert np.mean(got) == pytest.approx(np.mean(expected), rel=VOLUME_RTOL), key
                 assert np.all((got > 0) & (got <= 1)), key
             elif key.endswith("/chi"):
-                assert np.max(np.abs(got - expected)) <= DESIGN_ATOL, key
+                mirror = _mirror_of(key.split("/")[0])
+                assert min(np.max(np.abs(got - expected)), np.max(np.abs(got[mirror] - expected))) <= DESIGN_ATOL, key
             elif key.endswith("/curve"):
                 assert got.shape == expected.shape and got[0, -1] == expected[0, -1], key  # to the full load
                 assert np.all(np.isfinite(got)), key
                 if not loose:
-                    assert np.max(np.abs(got - expected)) <= CURVE_RTOL * np.max(np.abs(expected[1])), key
+                    rtol = LONG_FALL_CURVES.get(key, CURVE_RTOL)
+                    assert np.max(np.abs(got - expected)) <= rtol * np.max(np.abs(expected[1])), key
             elif loose:
                 assert np.all(np.isfinite(got) & (got > 0)), key
             else:

@@ -183,6 +183,43 @@ def test_a_warm_path_that_keeps_failing_is_dropped():
     assert cold.stats["warm_levels"] == 0
 
 
+@pytest.mark.xfail(strict=True, reason="known limitation (README): on a warm path the side a symmetric design "
+                                       "buckles to is decided by round-off in the neighbour's states")
+def test_a_design_that_snaps_sideways_ends_where_its_own_path_does_however_round_off_tips_the_warm_path(tmp_path):
+    """The quick paper plan's doubly_fixed_beam lin design of OC step 6 is mirror-symmetric and
+    buckles sideways at λ ≈ 0.94 on its path; the previous design's (warm) states do not. Past
+    that load Newton from the neighbour's symmetric states falls to either side as round-off tips
+    it, straight into a stable buckled state, so no snap is recorded (the quick plan's design
+    came out mirrored between two factorisation modes). Checking every warm level against the
+    design's own predictor and redoing the off-branch ones from it fixes this case, but made the
+    main job's steps ~9 s instead of ~1 s (each design then follows its own snapping path):
+    not adopted."""
+    from scipy.spatial import cKDTree
+
+    scene = dn.load_case("doubly_fixed_beam", material="lin", nelx=30, nely=11)
+    checkpoint = tmp_path / "checkpoint.npz"
+    dn.optimize(scene, max_steps=5, checkpoint=checkpoint, progress=False)
+    with np.load(checkpoint) as saved:
+        chi, warm = saved["chi"].copy(), saved["path_states"].copy()
+    positions = scene.lattice.positions
+    mirror = cKDTree(positions).query(np.c_[positions[:, 0].max() + positions[:, 0].min() - positions[:, 0],
+                                            positions[:, 1]])[1]
+    assert np.max(np.abs(chi - chi[mirror])) < 1e-12  # a symmetric design
+
+    def sway(u):  # (k, 2N) -> the part of each state that is not mirror-symmetric, (u − Mu)/2
+        u = u.reshape(u.shape[0], len(positions), 2)
+        mirrored = np.stack([-u[:, mirror, 0], u[:, mirror, 1]], axis=-1)
+        return (0.5 * (u - mirrored)).reshape(u.shape[0], -1)
+
+    cold = dn.analyze(scene, chi=chi)
+    assert cold.events and np.max(np.abs(sway(cold.displacements.ravel()[None]))) > 0.1  # it buckles sideways
+    tilt = 1e-12 * sway(np.random.default_rng(0).standard_normal(warm.shape))
+    for sign in (1.0, -1.0):
+        tilted = dn.analyze(scene, chi=chi, warm_path=warm + sign * tilt)
+        assert tilted.converged and tilted.stable
+        assert np.max(np.abs(tilted.displacements - cold.displacements)) < 1e-8, sign
+
+
 def test_the_loose_level_tolerance_changes_nothing_but_the_cost():
     """level_rtol = 1e-6 at the levels before the last, rtol at the last: on the weak column the
     same snaps, the same answer to rtol, converged to rtol, and fewer iterations than the

@@ -17,8 +17,8 @@ from solvers.assembly import TangentAssembler, Workspace
 from solvers.bonds import bond_state, residual
 from solvers.linalg import Cholmod
 from solvers.problem import EquilibriumProblem
-from solvers.stability import (DEFAULT_RELATIVE_TOLERANCE, DENSE_LIMIT, LLT_BACKEND, NOT_CHECKED,
-                               StabilityCertificate, certify)
+from solvers.stability import (DEFAULT_RELATIVE_TOLERANCE, DENSE_LIMIT, LDLT_BACKEND, LLT_BACKEND,
+                               NOT_CHECKED, StabilityCertificate, certify)
 
 K0, A = 100.0, 400.0  # kN/mm, 1/mm
 
@@ -421,6 +421,24 @@ def test_workspace_backend_is_reused_and_newtons_untouched():
     assert second.method in ("cholesky-shift", "ldlt")
     with pytest.raises(ValueError):
         certify(lattice_problem("weak", 0), np.zeros(lattice_problem("weak", 0).n_dofs), workspace=ws)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_simplicial_factor_counts_the_inertia_itself_and_agrees_with_the_supernodal_route(seed):
+    problem = lattice_problem("weak", seed, nelx=18, nely=14)
+    u = random_state(problem, seed, strain=0.005)
+    dense = np.linalg.eigvalsh(dense_true_tangent(problem, u))
+    counts = {}
+    for mode in ("simplicial", "supernodal"):
+        ws = Workspace(problem)
+        ws.backend(LLT_BACKEND, lambda name: Cholmod(mode=mode))
+        cert = certify(problem, u, workspace=ws, estimate_eigenvalue=False)
+        counts[mode] = cert.negative_eigenvalues
+        assert cert.method == "ldlt"
+        ldlt_used = ws.backend_counters(LDLT_BACKEND).get("factorisations", 0)
+        assert ldlt_used == (0 if mode == "simplicial" else 1)
+        assert ws.backend_counters(LLT_BACKEND)["factorisations"] == 1
+    assert counts["simplicial"] == counts["supernodal"] == int(np.count_nonzero(dense < -cert.tolerance)) > 0
 
 
 def test_inertia_only_and_json():

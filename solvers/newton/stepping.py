@@ -75,11 +75,11 @@ class Session:
     def certify(self, u, estimate_eigenvalue: bool | None = None, final: bool = False) -> StabilityCertificate:
         """Stability certificate of state ``u`` (the workspace keeps its symbolic analyses).
 
-        ``final``: Newton is done, so a supernodal CHOLMOD backend of Newton's factors it (one
-        factor held instead of two); its work is counted as the certificate's."""
+        ``final``: Newton is done, so Newton's CHOLMOD backend factors it (one factor held
+        instead of two); its work is counted as the certificate's."""
         estimate = self.opts.estimate_eigenvalue if estimate_eigenvalue is None else estimate_eigenvalue
         self.ctx.counts.stability_checks += 1
-        shared = final and isinstance(self.backend, Cholmod) and self.backend.mode == "supernodal"
+        shared = final and isinstance(self.backend, Cholmod)
         before = dict(self.backend.counters())
         certificate = certify(self.problem, u, workspace=self.workspace, estimate_eigenvalue=estimate,
                               relative_tolerance=self.opts.certificate_tolerance,
