@@ -2,7 +2,8 @@
 must be, and how damped dynamics approach it as the ramp slows.
 
 Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: continuation, path, every design from rest (~25 min)
-     .venv/bin/python benchmarks/bench_quasistatic.py increments    # path increment convergence (~3 min)
+     .venv/bin/python benchmarks/bench_quasistatic.py increments [--increments 0.1 0.05 ...] [--design FILE]
+                                                                   # path increment convergence (~3 min)
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
@@ -90,22 +91,26 @@ def convergence_table(label: str, analyse, increments) -> None:
         previous = res
 
 
-def increments(design: str | None = None):
+def increments(design: str | None = None, sizes: list[float] | None = None):
+    """``sizes``: the increments of every table (default INCREMENTS for the table's design,
+    INCREMENTS[1:4] for ``design``, CASE_INCREMENTS for the cases)."""
     scene = main_job_scene()
     if design is not None:
         with np.load(design) as stored:
             chi = stored["chi"]
         convergence_table(f"the design in {design}, weak",
                           lambda h: dn.analyze(scene, chi=chi, path_increment=h, estimate_eigenvalue=False),
-                          INCREMENTS[1:4])
+                          sizes or INCREMENTS[1:4])
         return
     chi = table_design(scene)
     convergence_table("the table's design (main job's continuation optimum), weak",
-                      lambda h: dn.analyze(scene, chi=chi, path_increment=h, estimate_eigenvalue=False), INCREMENTS)
+                      lambda h: dn.analyze(scene, chi=chi, path_increment=h, estimate_eigenvalue=False),
+                      sizes or INCREMENTS)
     for name in _case_names():
         case = dn.load_case(name)
         convergence_table(f"{name}, {case.material.potential}, initial design (χ = f)",
-                          lambda h: dn.analyze(case, path_increment=h, estimate_eigenvalue=False), CASE_INCREMENTS)
+                          lambda h: dn.analyze(case, path_increment=h, estimate_eigenvalue=False),
+                          sizes or CASE_INCREMENTS)
 
 
 def _case_names():
@@ -332,6 +337,7 @@ def main():
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
     parser.add_argument("--figure", help="rates: write energy and reaction against rate to this PNG")
     parser.add_argument("--design", help="increments: an .npz with a chi array to table instead (see above)")
+    parser.add_argument("--increments", type=float, nargs="+", help="increments: the path increments to table")
     parser.add_argument("--steps", type=int, default=6, help="warm: OC steps of the main job")
     parser.add_argument("--ratios", type=float, nargs="+", default=[4.0],
                         help="leash: values of solvers.newton.quasistatic.LEASH_RATIO to run (default 4, the default)")
@@ -339,7 +345,7 @@ def main():
     if args.part == "protocols":
         protocols()
     elif args.part == "increments":
-        increments(args.design)
+        increments(args.design, args.increments)
     elif args.part == "settings":
         settings()
     elif args.part == "shifts":
