@@ -23,6 +23,7 @@ import scipy.sparse as sp
 # (benchmarks/README.md, bench_ordering.py --modes supernodal simplicial).
 SIMPLICIAL_MAX_DOFS = 10_000
 
+
 def dot(a: np.ndarray, b: np.ndarray) -> float:
     """a·b of 1-D arrays without BLAS.
 
