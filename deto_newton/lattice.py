@@ -54,6 +54,14 @@ class Lattice:
         """Number of bonds at each particle."""
         return np.bincount(self.bonds.ravel(), minlength=self.n_particles)
 
+    def mirror_images(self) -> np.ndarray:
+        """(N,) the particle at each particle's mirror image about the vertical mid-line, −1
+        where there is none (within 1e-6 D)."""
+        x = self.positions[:, 0]
+        mirrored = np.column_stack([x.min() + x.max() - x, self.positions[:, 1]])
+        distance, image = self._tree.query(mirrored)
+        return np.where(distance < 1e-6 * self.diameter_mm, image, -1)
+
     def filter_matrix(self, r_min_mm: float) -> sp.csr_matrix:
         """Sparse H with H_ik = max(0, r_min − r_ik) over pairs within r_min, H_ii = r_min."""
         n = self.n_particles

@@ -70,6 +70,16 @@ def test_region_selectors():
     assert np.array_equal(centre, [4, 5])
 
 
+@pytest.mark.parametrize("diameter", [1.0, 0.3])
+def test_mirror_images_reflect_about_mid_span_and_pair_up(diameter):
+    lat = build_lattice(7, 4, diameter_mm=diameter)
+    image = lat.mirror_images()
+    assert np.all(image >= 0) and np.array_equal(image[image], np.arange(lat.n_particles))
+    span = lat.positions[:, 0].min() + lat.positions[:, 0].max()
+    assert np.allclose(lat.positions[image], np.c_[span - lat.positions[:, 0], lat.positions[:, 1]])
+    assert np.array_equal(lat.outermost("right"), image[lat.outermost("left")])
+
+
 def test_bad_sizes():
     with pytest.raises(ValueError, match="nelx"):
         build_lattice(1, 5)

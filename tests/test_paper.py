@@ -124,14 +124,11 @@ def _decided_by_round_off(key: str) -> bool:
 def _mirror_of(task_name: str) -> np.ndarray:
     """The particle at each particle's mirror image about mid-span, in the task's lattice."""
     import deto_newton as dn
-    from scipy.spatial import cKDTree
 
     task = next(t for t in paper_tasks(PLANS["quick"]) if t.name == task_name)
-    positions = dn.load_case(task.case, **dict(task.overrides)).lattice.positions
-    mirrored = np.c_[positions[:, 0].max() + positions[:, 0].min() - positions[:, 0], positions[:, 1]]
-    distance, index = cKDTree(positions).query(mirrored)
-    assert np.max(distance) < 1e-9, task_name
-    return index
+    image = dn.load_case(task.case, **dict(task.overrides)).lattice.mirror_images()
+    assert np.all(image >= 0), task_name
+    return image
 
 
 def test_quick_paper_matches_its_stored_results(quick_paper):

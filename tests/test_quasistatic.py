@@ -194,17 +194,14 @@ def test_a_design_that_snaps_sideways_ends_where_its_own_path_does_however_round
     design's own predictor and redoing the off-branch ones from it fixes this case, but made the
     main job's steps ~9 s instead of ~1 s (each design then follows its own snapping path):
     not adopted."""
-    from scipy.spatial import cKDTree
-
     scene = dn.load_case("doubly_fixed_beam", material="lin", nelx=30, nely=11)
     checkpoint = tmp_path / "checkpoint.npz"
     dn.optimize(scene, max_steps=5, checkpoint=checkpoint, progress=False)
     with np.load(checkpoint) as saved:
         chi, warm = saved["chi"].copy(), saved["path_states"].copy()
     positions = scene.lattice.positions
-    mirror = cKDTree(positions).query(np.c_[positions[:, 0].max() + positions[:, 0].min() - positions[:, 0],
-                                            positions[:, 1]])[1]
-    assert np.max(np.abs(chi - chi[mirror])) < 1e-12  # a symmetric design
+    mirror = scene.lattice.mirror_images()
+    assert np.all(mirror >= 0) and np.max(np.abs(chi - chi[mirror])) < 1e-12  # a symmetric design
 
     def sway(u):  # (k, 2N) -> the part of each state that is not mirror-symmetric, (u − Mu)/2
         u = u.reshape(u.shape[0], len(positions), 2)

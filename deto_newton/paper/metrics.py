@@ -7,7 +7,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..output import read_design_npz, read_history_csv, read_json
 from ..scene import load_case
@@ -117,11 +116,8 @@ def outer_share(scene, chi: np.ndarray) -> float:
 def mirror_asymmetry(scene, chi: np.ndarray) -> float:
     """Mean |χ_i − χ_i'| over particles, i' the mirror image of i about the vertical mid-line
     (0 for a left–right symmetric design; particles without a mirror image are skipped)."""
-    positions = scene.lattice.positions
-    x = positions[:, 0]
-    mirrored = np.column_stack([x.min() + x.max() - x, positions[:, 1]])
-    distance, image = cKDTree(positions).query(mirrored)
-    has_image = distance < 1e-6 * scene.lattice.diameter_mm
+    image = scene.lattice.mirror_images()
+    has_image = image >= 0
     return float(np.mean(np.abs(chi[has_image] - chi[image[has_image]])))
 
 
