@@ -111,42 +111,6 @@ NOT_CHECKED = StabilityCertificate(stable=None, negative_eigenvalues=None, min_e
                                    tolerance=0.0, method="not-checked")
 
 
-class _LDLt:
-    """CHOLMOD simplicial LDLᵀ without pivoting, symbolic analysis once per pattern: the pivots D."""
-
-    name = "cholmod-ldlt"
-    triangle = "lower"
-
-    def __init__(self):
-        from sksparse import cholmod
-
-        self._cholmod = cholmod
-        self._factor = None
-        self._pattern = None
-        self.factorisations = 0
-        self.analyses = 0
-
-    def counters(self) -> dict:
-        return {"factorisations": self.factorisations, "analyses": self.analyses, "solves": 0}
-
-    def pivots(self, matrix: sp.csc_matrix, shift: float) -> np.ndarray:
-        """D of the LDLᵀ of matrix + shift·I; NotPositiveDefinite only on an exactly zero pivot."""
-        cholmod = self._cholmod
-        same = self._pattern is not None and (
-            (matrix.indptr is self._pattern[0] and matrix.indices is self._pattern[1])
-            or (np.array_equal(matrix.indptr, self._pattern[0]) and np.array_equal(matrix.indices, self._pattern[1])))
-        if not same:
-            self._factor = cholmod.analyze(matrix, mode="simplicial")
-            self._pattern = (matrix.indptr, matrix.indices)
-            self.analyses += 1
-        self.factorisations += 1
-        try:
-            self._factor.cholesky_inplace(matrix, beta=shift)
-        except cholmod.CholmodNotPositiveDefiniteError:
-            raise NotPositiveDefinite("CHOLMOD LDLt: zero pivot") from None
-        return self._factor.D()
-
-
 def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace | None = None,
             estimate_eigenvalue: bool = True, relative_tolerance: float = DEFAULT_RELATIVE_TOLERANCE,
             llt: Cholmod | None = None) -> StabilityCertificate:
@@ -218,13 +182,18 @@ def _lower_tangent(workspace: Workspace, problem: EquilibriumProblem, coefficien
 
 
 def _count_negative_pivots(workspace: Workspace, matrix: sp.csc_matrix, tolerance: float) -> int:
-    ldlt = workspace.backend(LDLT_BACKEND, lambda name: _LDLt())
+    """Negative pivots of a simplicial LDLᵀ of matrix + tolerance·I (the workspace's own backend)."""
+    ldlt = workspace.backend(LDLT_BACKEND, lambda name: Cholmod(mode="simplicial"))
     shift = tolerance
-    for _ in range(4):  # an exactly zero pivot at this shift: nudge it
+    for _ in range(4):  # an exactly zero pivot at this shift stops CHOLMOD without pivots: nudge it
         try:
-            return int(np.count_nonzero(ldlt.pivots(matrix, shift) < 0))
+            ldlt.factorize(matrix, shift=shift)
+            return 0
         except NotPositiveDefinite:
-            shift *= 1.0 + 1e-6
+            negatives = ldlt.negative_pivots()
+            if negatives is not None:
+                return negatives
+        shift *= 1.0 + 1e-6
     raise NotPositiveDefinite("CHOLMOD LDLt: zero pivots at every nudged shift")
 
 
