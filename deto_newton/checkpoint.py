@@ -21,9 +21,10 @@ class OptimizationState:
     path_states: np.ndarray | None = None  # (levels, 2N) last equilibrium's quasi-static path, the next warm path
     analysed_chi: np.ndarray | None = None  # the last analysed design ...
     s_hat: np.ndarray | None = None  # ... and its filtered sensitivities: where a retreat updates from
+    move_scale: np.ndarray | None = None  # (N,) each particle's move limit in the last update, / the step's
 
 
-OPTIONAL_ARRAYS = ("path_states", "analysed_chi", "s_hat")  # saved when set, None when absent from the file
+OPTIONAL_ARRAYS = ("path_states", "analysed_chi", "s_hat", "move_scale")  # saved when set, None when absent from the file
 
 
 def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> None:

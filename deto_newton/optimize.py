@@ -26,6 +26,11 @@ from .thermo import thermo_columns
 MAX_RETREATS = 3  # an OC update whose design has no equilibrium is redone with half the move, at most this often
 OSCILLATION_COSINE = -0.5  # an update at its move limit this opposed to the last one (cosine of the Δχ): oscillation
 MIN_ALPHA_FRACTION = 1 / 16  # the damping exponent is not halved below this fraction of optimization.alpha
+# optimization.adapt_move (MMA's asymptote rule, Svanberg 1987, applied to the move limits), from the
+# first oscillating update on: a particle whose update turns back against its last change has its
+# move limit multiplied by MOVE_SHRINK, one that keeps its direction by MOVE_GROW, within
+# [MIN_MOVE_SCALE, 1] x optimization.move
+MOVE_SHRINK, MOVE_GROW, MIN_MOVE_SCALE = 0.7, 1.2, 0.01
 
 
 class OptimizationStep(dict):
@@ -108,9 +113,12 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     An update that reaches its move limit pointing back against the last one (:func:`_reverses`)
     is redone with half the damping exponent α (down to MIN_ALPHA_FRACTION × ``optimization.alpha``),
     which stays halved while the design oscillates and doubles back after each step that does not
-    (history columns ``alpha``, ``oscillating``). A run that never oscillates is plain OC. The run
-    has converged when the update with the full α would change χ by less than ``optimization.tol``
-    (``undamped_change``; a damped update is small because α is).
+    (history columns ``alpha``, ``oscillating``). With ``optimization.adapt_move`` (the default) the
+    first oscillating update also starts per-particle move limits (:func:`_adapted_move_scale`),
+    kept for the rest of the run (columns ``narrowed``: particles below the full limit, ``min_move``,
+    ``held``). A run that never oscillates is plain OC. The run has converged when the update with
+    the full α would change χ by less than ``optimization.tol`` (``undamped_change``; a damped
+    update is small because α is) and no particle is held at a narrowed limit (:func:`_held`).
     """
     opt = scene.optimization
     spec = solver_spec(solver)
@@ -160,24 +168,33 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         move = _next_move(state.history, opt.move)
         alpha = _next_alpha(state.history, opt.alpha)
         new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
-        oscillating = _reverses(new_chi - state.chi, state, move)
+        move_scale = None
+        if opt.adapt_move and (state.move_scale is not None or _reverses(new_chi - state.chi, state, move)):
+            move_scale = _adapted_move_scale(state, new_chi - state.chi)  # a reversal has a last change
+            new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move * move_scale,
+                                   chi_min=opt.chi_min)
+        limits = move if move_scale is None else move * move_scale
+        oscillating = _reverses(new_chi - state.chi, state, limits)
         if oscillating and 0.5 * alpha >= MIN_ALPHA_FRACTION * opt.alpha:
             alpha *= 0.5
-            new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
+            new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=limits, chi_min=opt.chi_min)
         change = float(np.max(np.abs(new_chi - state.chi)))
-        undamped = _undamped_change(state.chi, s_hat, target_volume, opt, move, alpha, change)
+        undamped = _undamped_change(state.chi, s_hat, target_volume, opt, limits, alpha, change)
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
-        record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped)
+        held = _held(new_chi - state.chi, state, limits, move_scale)
+        record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped,
+                      narrowed=0 if move_scale is None else int(np.count_nonzero(move_scale < 1.0)),
+                      held=held, min_move=float(np.min(limits)))
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
                                   history=state.history + [record],
                                   path_states=result.stats.get("path_states") if opt.warm_path else None,
-                                  analysed_chi=analysed_chi, s_hat=s_hat)
+                                  analysed_chi=analysed_chi, s_hat=s_hat, move_scale=move_scale)
         if checkpoint is not None:
             save_checkpoint(checkpoint, state, fingerprint)
         reporter(record)
         if callback is not None:
             callback(OptimizationStep(record, analysed_chi, result))
-        if undamped < opt.tol:  # a damped update is small because of α: not a sign of an optimum
+        if undamped < opt.tol and held == 0:  # small because of α or of a narrowed limit: not an optimum
             converged, reason = True, "converged"
     reporter(None)
     final = None
@@ -213,8 +230,40 @@ def _next_alpha(history: list[dict], full_alpha: float) -> float:
     return float(last["alpha"]) if last.get("oscillating") else min(full_alpha, 2.0 * float(last["alpha"]))
 
 
-def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, opt, move: float, alpha: float,
-                     change: float) -> float:
+def _adapted_move_scale(state: OptimizationState, trial_change: np.ndarray) -> np.ndarray | None:
+    """Each particle's move limit for this update, as a fraction of the step's move limit: the
+    last update's fraction (1 when there was none) × MOVE_SHRINK where the trial update
+    ``trial_change`` points back against the last change of χ, × MOVE_GROW where it keeps its
+    direction, unchanged where either is zero; within [MIN_MOVE_SCALE, 1]. None on the first
+    update (no last change).
+
+    The rule is MMA's for its asymptotes (Svanberg 1987). Halving α alone (:func:`_reverses`) leaves
+    small weak_c cases of the paper moving at the limit to max_steps (README): their objective
+    jumps where a design change makes the structure snap into another state, and the sensitivities
+    with it, so the update keeps turning back; a limit that shrinks geometrically each time it does
+    damps such a cycle, and one that grows back frees a particle that keeps its direction."""
+    if state.analysed_chi is None:
+        return None
+    last_change = state.chi - state.analysed_chi
+    scale = np.ones_like(trial_change) if state.move_scale is None else state.move_scale
+    turn = np.sign(trial_change) * np.sign(last_change)
+    scale = np.where(turn < 0, MOVE_SHRINK * scale, np.where(turn > 0, MOVE_GROW * scale, scale))
+    return np.clip(scale, MIN_MOVE_SCALE, 1.0)
+
+
+def _held(change: np.ndarray, state: OptimizationState, limits, move_scale: np.ndarray | None) -> int:
+    """How many particles the update ``change`` moves by their whole narrowed limit (``move_scale`` < 1)
+    in the direction of their last change: they are held back, not settled, so the run has not
+    converged however small their move (their limits grow back by MOVE_GROW a step)."""
+    if move_scale is None:
+        return 0
+    last_change = state.chi - state.analysed_chi
+    at_limit = np.abs(change) >= 0.999 * limits
+    return int(np.count_nonzero(at_limit & (move_scale < 1.0) & (np.sign(change) * np.sign(last_change) > 0)))
+
+
+def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, opt, move: float | np.ndarray,
+                     alpha: float, change: float) -> float:
     """max |Δχ| of the update with the full damping exponent (the convergence test of a damped
     step); ``change``, the update's own, when it used the full α."""
     if alpha == opt.alpha:
@@ -223,16 +272,17 @@ def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, o
     return float(np.max(np.abs(undamped - chi)))
 
 
-def _reverses(change: np.ndarray, state: OptimizationState, move: float) -> bool:
-    """Does the update ``change`` (Δχ at move limit ``move``) oscillate: does it reach its move
-    limit while pointing back against the last update (cosine below OSCILLATION_COSINE)?
+def _reverses(change: np.ndarray, state: OptimizationState, move: float | np.ndarray) -> bool:
+    """Does the update ``change`` (Δχ at move limit ``move``, one or per particle) oscillate: does
+    it reach its move limit (some particle at its own) while pointing back against the last update
+    (cosine below OSCILLATION_COSINE)?
 
     The OC update can 2-cycle at the move limit for ever (the 20 × 7 cantilever, lin: U
     alternating between 0.0094083 and 0.0094761 kN·mm from step ~30 to 200). Linearised about
     its fixed point the update multiplies a perturbation by 1 + α·J; a cycle means 1 + α·J < −1.
     Halving the move limit only shrinks the cycle to the limit (measured: it went on at 0.0125);
     halving α while the design oscillates, and doubling it back after, damps it (tests/test_oscillation.py)."""
-    if state.analysed_chi is None or np.max(np.abs(change)) < 0.999 * move:
+    if state.analysed_chi is None or np.all(np.abs(change) < 0.999 * move):
         return False
     previous = state.chi - state.analysed_chi
     norms = float(np.linalg.norm(change) * np.linalg.norm(previous))
@@ -252,10 +302,12 @@ def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds
         return None
     move = 0.5 * float(last.get("move", opt.move))
     alpha = float(last.get("alpha", opt.alpha))
-    chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
+    limits = move if state.move_scale is None else move * state.move_scale
+    chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=alpha, move=limits, chi_min=opt.chi_min)
     change = float(np.max(np.abs(chi - state.analysed_chi)))
-    undamped = _undamped_change(state.analysed_chi, state.s_hat, target_volume, opt, move, alpha, change)
+    undamped = _undamped_change(state.analysed_chi, state.s_hat, target_volume, opt, limits, alpha, change)
     amended = {**last, "max_change": change, "move": move, "undamped_change": undamped,
+               "min_move": float(np.min(limits)),
                "retreats": int(last.get("retreats", 0)) + 1, "seconds": float(last["seconds"]) + failed_seconds}
     return replace(state, chi=chi, history=state.history[:-1] + [amended])
 

@@ -15,7 +15,9 @@ TOML schema (every key but the marked ones has a default)::
     [optimization]  f*, p = 2, chi_min = 1e-3, move = 0.1, tol = 0.004, max_steps = 200,
                     r_min = 1.1 mm, beta = 1, alpha = 0.5, filter = true, initial_chi (uniform, default f),
                     warm_path = true (Newton's path: each OC step's levels from the previous design's
-                    states, the reported final design from rest; false: every design from rest)
+                    states, the reported final design from rest; false: every design from rest),
+                    adapt_move = true (once the design oscillates, per-particle move limits that
+                    shrink where χ turns back)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
@@ -88,7 +90,7 @@ SHORTCUTS = {  # load_case / with_overrides keyword -> dotted TOML key
     "nelx": "lattice.nelx", "nely": "lattice.nely",
     "diameter": "lattice.diameter_mm", "diameter_mm": "lattice.diameter_mm",
     **{k: f"optimization.{k}" for k in ("f", "p", "chi_min", "move", "tol", "max_steps", "r_min", "beta",
-                                        "alpha", "filter", "warm_path")},
+                                        "alpha", "filter", "warm_path", "adapt_move")},
     "geometric_nonlinearity": "physics.geometric_nonlinearity", "grounding": "physics.grounding",
     "mass_mg": "physics.mass_mg",
     "solver": "solver.name", "name": "name", "description": "description",
@@ -121,6 +123,10 @@ class OptimizationSettings:
     # path, README "Which equilibrium") and loads the final, reported design from rest; False
     # loads every design from rest (each step's state is the definition's; several times slower)
     warm_path: bool = True
+    # from the first oscillating update on, each particle's move limit shrinks (x MOVE_SHRINK) where
+    # its update turns back against its last one and grows back (x MOVE_GROW, up to move) where it
+    # keeps its direction (optimize.py); a run that never oscillates is plain OC either way
+    adapt_move: bool = True
 
 
 @dataclass(frozen=True)

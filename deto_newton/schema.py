@@ -58,6 +58,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "alpha": _Key("float", 0.5, **_positive()),
         "filter": _Key("bool", True),
         "warm_path": _Key("bool", True),
+        "adapt_move": _Key("bool", True),
         "initial_chi": _Key("float", None),  # checked against chi_min below
     },
     "physics": {

@@ -1,5 +1,7 @@
 """The OC loop damps a 2-cycle (issue 12): an update at its move limit that points back against
-the last one halves the damping exponent α while the design oscillates, and α doubles back after."""
+the last one halves the damping exponent α while the design oscillates, and α doubles back after;
+with ``optimization.adapt_move`` (the default) each particle's move limit also shrinks where its
+χ turns back and grows back where it keeps its direction (MMA's rule)."""
 import numpy as np
 import pytest
 
@@ -21,8 +23,9 @@ def test_reversal_is_an_update_at_its_move_limit_pointing_back():
 @pytest.fixture(scope="module")
 def small_cantilever():
     """The 20 × 7 cantilever (lin): plain OC 2-cycles at the move limit from step ~30 on
-    (U alternating 0.0094083 / 0.0094761 kN·mm, max change 0.1 to step 200)."""
-    scene = dn.load_case("cantilever", nelx=20, nely=7)
+    (U alternating 0.0094083 / 0.0094761 kN·mm, max change 0.1 to step 200). With the move limits
+    fixed, so that the α damping is what acts (with adapt_move it converges without it)."""
+    scene = dn.load_case("cantilever", nelx=20, nely=7, adapt_move=False)
     return scene, dn.optimize(scene, progress=False)
 
 
@@ -39,10 +42,12 @@ def test_a_cycling_design_is_damped_until_it_converges(small_cantilever):
 
 
 def test_a_run_that_does_not_oscillate_is_plain_oc():
+    """Neither α nor the move limits change in a run that never oscillates (with adapt_move on)."""
     scene = dn.load_case("cantilever", nelx=45, nely=15)
     opt = dn.optimize(scene, progress=False, max_steps=25)
     assert not any(r["oscillating"] for r in opt.history)
     assert {r["alpha"] for r in opt.history} == {scene.optimization.alpha}
+    assert {(r["narrowed"], r["held"], r["min_move"]) for r in opt.history} == {(0, 0, scene.optimization.move)}
 
 
 def test_a_resumed_oscillating_run_ends_as_the_uninterrupted_one(small_cantilever, tmp_path):
@@ -67,3 +72,73 @@ def test_a_damped_update_is_not_taken_for_convergence():
     damped, _ = oc_update(chi, s_hat, 5.0, alpha=alpha, move=opt.move, chi_min=opt.chi_min)
     change = np.max(np.abs(damped - chi))
     assert change < opt.tol < _undamped_change(chi, s_hat, 5.0, opt, opt.move, alpha, change)
+
+
+def test_a_move_limit_shrinks_where_chi_turns_back_and_grows_back_where_it_keeps_on():
+    """MMA's rule on each particle's move limit: × MOVE_SHRINK on a turn, × MOVE_GROW when the
+    direction holds, unchanged where either change is zero, within [MIN_MOVE_SCALE, 1]."""
+    from deto_newton.optimize import MIN_MOVE_SCALE, MOVE_GROW, MOVE_SHRINK, _adapted_move_scale
+
+    chi = np.full(5, 0.5)
+    last = np.array([0.1, -0.1, 0.05, 0.0, 0.02])
+    scale = np.array([0.5, 0.5, 0.9, 0.5, MIN_MOVE_SCALE])
+    state = OptimizationState(step=3, chi=chi, displacements=None, history=[], analysed_chi=chi - last,
+                              move_scale=scale)
+    trial = np.array([-0.05, -0.02, 0.01, 0.1, -0.001])
+    expected = [0.5 * MOVE_SHRINK, 0.5 * MOVE_GROW, 1.0, 0.5, MIN_MOVE_SCALE]
+    assert np.allclose(_adapted_move_scale(state, trial), expected)
+    first = OptimizationState(step=3, chi=chi, displacements=None, history=[], analysed_chi=chi - last)
+    assert np.allclose(_adapted_move_scale(first, trial), [MOVE_SHRINK, 1, 1, 1, MOVE_SHRINK])  # from the full limit
+    assert _adapted_move_scale(OptimizationState(step=0, chi=chi, displacements=None, history=[]), trial) is None
+
+
+def test_a_particle_held_at_its_narrowed_limit_is_not_settled():
+    """A particle moving its whole narrowed limit the way it moved last time is creeping back up
+    (its limit grows by MOVE_GROW a step), so the run is not converged however small that move."""
+    from deto_newton.optimize import _held
+
+    chi = np.full(3, 0.5)
+    last = np.array([0.002, 0.002, -0.002])
+    state = OptimizationState(step=3, chi=chi, displacements=None, history=[], analysed_chi=chi - last)
+    scale = np.array([0.02, 0.02, 1.0])
+    limits = 0.1 * scale
+    assert _held(np.array([0.002, -0.002, -0.002]), state, limits, scale) == 1  # only the first: same way, at its limit
+    assert _held(np.array([0.001, 0.001, -0.1]), state, limits, scale) == 0  # inside the limit / not narrowed
+    assert _held(np.array([0.002, 0.002, 0.0]), state, limits, None) == 0  # fixed limits
+
+
+@pytest.fixture(scope="module")
+def cycling_weak_c():
+    """three_support_settlement, weak_c, 24 × 8: with fixed move limits (α damping alone) the run is
+    still at max_steps 150 with max changes 0.03-0.06 (U 0.17914 kN·mm); its objective jumps as designs
+    snap into other states. With adapt_move it converged in 64 steps (U 0.179236 kN·mm) when the
+    limits adapted from the first update on, in 81 steps from the first oscillation on (the rule: U 0.179239)."""
+    scene = dn.load_case("three_support_settlement", material="weak_c", nelx=24, nely=8)
+    return scene, dn.optimize(scene, progress=False, max_steps=150)
+
+
+def test_adapted_move_limits_settle_a_weak_c_run_that_cycles_with_fixed_ones(cycling_weak_c):
+    scene, opt = cycling_weak_c
+    opt_settings = scene.optimization
+    assert opt.converged, [round(r["max_change"], 3) for r in opt.history[-10:]]
+    last = opt.history[-1]
+    assert last["undamped_change"] < opt_settings.tol and last["held"] == 0
+    assert last["narrowed"] > 0 and last["min_move"] < opt_settings.move  # the limits did the settling
+    assert all(abs(r["volume_fraction"] - opt_settings.f) < 1e-9 for r in opt.history)
+    assert all(r["stable"] for r in opt.history) and opt.equilibrium.stable
+    best = max(r["energy"] for r in opt.history)
+    # OC is no descent method (it follows filtered sensitivities): U plateaus near 0.1807-0.1810 kN·mm
+    # from step 22 to 58 and then drifts down 1 % before the run settles, so "near the best", not "the best"
+    assert last["energy"] > 0.98 * best
+
+
+def test_a_resumed_run_with_adapted_limits_ends_as_the_uninterrupted_one(tmp_path):
+    scene = dn.load_case("cantilever", nelx=20, nely=7)
+    whole = dn.optimize(scene, progress=False)
+    assert any(r["narrowed"] for r in whole.history[:10]) and not whole.history[0]["narrowed"]
+    checkpoint = tmp_path / "checkpoint.npz"
+    dn.optimize(scene, progress=False, max_steps=10, checkpoint=checkpoint)
+    resumed = dn.optimize(scene, progress=False, checkpoint=checkpoint, resume=True)
+    assert np.array_equal(resumed.chi, whole.chi)
+    columns = ("energy", "max_change", "narrowed", "held", "min_move", "alpha")
+    assert [[r[c] for c in columns] for r in resumed.history] == [[r[c] for c in columns] for r in whole.history]

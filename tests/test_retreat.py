@@ -11,8 +11,10 @@ from deto_newton.oc import oc_update
 optimize_module = importlib.import_module("deto_newton.optimize")  # the package exports the function too
 
 
-def _scene():
-    return dn.load_case("cantilever", nelx=24, nely=9)
+def _scene(adapt_move=False):
+    """The 24 × 9 cantilever; with fixed move limits unless ``adapt_move`` (the hand-made updates
+    below then take one move limit for every particle)."""
+    return dn.load_case("cantilever", nelx=24, nely=9, adapt_move=adapt_move)
 
 
 def _failing_designs(monkeypatch, fail_calls):
@@ -73,6 +75,38 @@ def test_the_retreat_is_the_oc_update_with_half_the_move(monkeypatch):
                             chi_min=o.chi_min)
     np.testing.assert_array_equal(seen[2].chi, expected)
     assert opt.history[1]["retreats"] == 1
+
+
+def test_a_retreat_halves_every_particle_s_adapted_limit(monkeypatch):
+    """With adapt_move the retreat redoes step 2's update with half of each particle's own limit
+    (step 2's update made to oscillate, so that its limits adapt, and its α halved with it)."""
+    scene = _scene(adapt_move=True)
+    _failing_designs(monkeypatch, {3})
+    real_reverses = optimize_module._reverses
+    monkeypatch.setattr(optimize_module, "_reverses",
+                        lambda change, state, move: state.step == 1 or real_reverses(change, state, move))
+    scales = []
+    real_scale = optimize_module._adapted_move_scale
+    monkeypatch.setattr(optimize_module, "_adapted_move_scale",
+                        lambda state, change: scales.append(real_scale(state, change)) or scales[-1])
+    seen = []
+    opt = dn.optimize(scene, progress=False, max_steps=3, callback=lambda report: seen.append(report))
+    from deto_newton.filtering import SensitivityFilter
+    from deto_newton.scene import equilibrium_problem
+    from deto_newton.sensitivity import sensitivities
+
+    o, lattice = scene.optimization, scene.lattice
+    scale_2 = scales[0]  # step 2's limits, the first: step 1 has no last change to turn back against
+    assert np.any(scale_2 < 1.0) and opt.history[1]["alpha"] == o.alpha / 2
+    chi_2 = seen[1].chi
+    problem = equilibrium_problem(scene, chi_2)
+    s = sensitivities(chi_2, lattice.bonds, problem.potential.energy(seen[1].equilibrium.elongations), o.p)
+    s_hat = SensitivityFilter.from_lattice(lattice, o.r_min, o.beta)(chi_2, s)
+    expected, _ = oc_update(chi_2, s_hat, o.f * lattice.n_particles, alpha=o.alpha / 2, move=0.5 * o.move * scale_2,
+                            chi_min=o.chi_min)
+    np.testing.assert_array_equal(seen[2].chi, expected)
+    assert opt.history[1]["retreats"] == 1
+    assert opt.history[1]["min_move"] == pytest.approx(0.5 * o.move * scale_2.min(), rel=1e-15)
 
 
 def test_a_damped_update_is_redone_with_its_own_damping(monkeypatch):
