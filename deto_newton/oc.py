@@ -9,12 +9,12 @@ class OptimalityCriteriaError(RuntimeError):
 
 
 def oc_update(chi: np.ndarray, s_hat: np.ndarray, volume: float, *, alpha: float = 0.5,
-              move: float = 0.1, chi_min: float = 1e-3, rtol: float = 1e-14,
+              move: float | np.ndarray = 0.1, chi_min: float = 1e-3, rtol: float = 1e-14,
               max_bisections: int = 400) -> tuple[np.ndarray, float]:
     """New design χ and multiplier λ with Σχ = volume.
 
-    χ_i ← clip(χ_i (ŝ_i/λ)^α, max(χ_min, χ_i − m), min(1, χ_i + m)); λ by bisection in log λ
-    to relative precision ``rtol``.
+    χ_i ← clip(χ_i (ŝ_i/λ)^α, max(χ_min, χ_i − m_i), min(1, χ_i + m_i)), with one move limit m for
+    every particle or one per particle; λ by bisection in log λ to relative precision ``rtol``.
     """
     chi = np.asarray(chi, dtype=float)
     s_hat = np.asarray(s_hat, dtype=float)

@@ -70,6 +70,11 @@ def test_oc_volume_move_and_bounds(seed, f, move):
     assert np.all(new >= chi_min) and np.all(new <= 1.0)
     assert np.all(np.abs(new - chi) <= move + 1e-12)
     assert lam > 0
+    limits = move * rng.uniform(0.01, 1.0, n)  # one limit per particle (optimization.adapt_move)
+    new, _ = oc_update(chi, s, volume, move=limits, chi_min=chi_min)
+    assert abs(new.sum() - volume) <= 1e-9 * n
+    assert np.all(new >= chi_min) and np.all(new <= 1.0)
+    assert np.all(np.abs(new - chi) <= limits + 1e-12)
 
 
 def test_oc_moves_material_toward_high_sensitivity():
