@@ -1,7 +1,10 @@
 """The paper's ten optimisation runs (issue 10, "The paper's own cases fail today"), default settings.
 
 Run: OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_paper_runs.py
-     [--out DIR] [--only CASE:MATERIAL ...] [--max-steps N] [--protocol path|continuation]
+     [--out DIR] [--only CASE:MATERIAL ...] [--max-steps N] [--protocol path|continuation] [--cold]
+
+``--cold`` sets optimization.warm_path = false: every OC step's design loaded from rest on its
+own quasi-static path (folder and table rows marked "cold").
 
 Each run checkpoints into DIR/CASE-MATERIAL[-PROTOCOL]/checkpoint.npz after every step, so an
 interrupted benchmark resumes where it stopped; each finished run's row is written (atomically)
@@ -25,9 +28,9 @@ HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "reac
           "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
 
 
-def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None) -> dict:
-    scene = dn.load_case(case, material=material)
-    folder = out / "-".join([case, material] + ([protocol] if protocol else []))
+def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None, cold: bool) -> dict:
+    scene = dn.load_case(case, material=material, warm_path=not cold)
+    folder = out / "-".join([case, material] + ([protocol] if protocol else []) + (["cold"] if cold else []))
     folder.mkdir(parents=True, exist_ok=True)
     options = {"protocol": protocol} if protocol else {}
     checkpoint = folder / "checkpoint.npz"
@@ -41,7 +44,7 @@ def run(case: str, material: str, out: Path, max_steps: int | None, protocol: st
     slowest = max(history, key=lambda r: r["seconds"]) if history else None
     pure = opt.stats["protocol"]
     return {
-        "case": case, "material": material, "protocol": pure, "steps": len(history), "reason": opt.reason,
+        "case": case, "material": material, "protocol": pure + (" (cold)" if cold else ""), "steps": len(history), "reason": opt.reason,
         "U": eq.energy if eq is not None else None, "reaction": eq.reaction if eq is not None else None,
         "load_factor": float(eq.stats.get("load_factor", 1.0 if eq.converged else 0.0)) if eq is not None else None,
         "stable": eq.stable if eq is not None else None,
@@ -66,12 +69,19 @@ def cells(row: dict) -> list[str]:
             str(row["impure_steps"]), str(row.get("retreats", "–")), f(row["wall_s"], ".1f"), slow]
 
 
+def _key(row: dict) -> tuple:
+    """A table row's run: case, material, protocol option, step cap, cold (rows written before
+    --cold existed are warm)."""
+    return row["case"], row["material"], row.get("protocol_option"), row["max_steps_cap"], bool(row.get("cold"))
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--out", type=Path, default=Path("/tmp/paper_runs/out"))
     parser.add_argument("--only", action="append", metavar="CASE:MATERIAL", help="repeatable; default: all ten runs")
     parser.add_argument("--max-steps", type=int)
     parser.add_argument("--protocol", choices=("path", "continuation"))
+    parser.add_argument("--cold", action="store_true", help="optimization.warm_path = false")
     args = parser.parse_args()
     runs = [tuple(s.split(":", 1)) for s in args.only] if args.only else RUNS
     args.out.mkdir(parents=True, exist_ok=True)
@@ -80,20 +90,21 @@ def main():
     print(f"deto_newton from {Path(dn.__file__).parent}")
     for case, material in runs:
         cap = args.max_steps if args.max_steps is not None else dn.load_case(case, material=material).optimization.max_steps
-        key = (case, material, args.protocol, cap)
-        done = [r for r in table if (r["case"], r["material"], r.get("protocol_option"), r["max_steps_cap"]) == key]
+        key = (case, material, args.protocol, cap, args.cold)
+        done = [r for r in table if _key(r) == key]
         if done:
             row = done[-1]
         else:
-            row = {**run(case, material, args.out, args.max_steps, args.protocol), "protocol_option": args.protocol}
-            table = [r for r in table if (r["case"], r["material"], r.get("protocol_option"), r["max_steps_cap"]) != key]
+            row = {**run(case, material, args.out, args.max_steps, args.protocol, args.cold),
+                   "protocol_option": args.protocol, "cold": args.cold}
+            table = [r for r in table if _key(r) != key]
             table.append(row)
             write_history_csv(table_path, table)
         print(" | ".join(cells(row)), flush=True)
     print("\n| " + " | ".join(HEADER) + " |\n|" + "---|" * len(HEADER))
     for case, material in runs:
         for row in table:
-            if (row["case"], row["material"]) == (case, material) and row.get("protocol_option") == args.protocol:
+            if _key(row)[:2] == (case, material) and _key(row)[2] == args.protocol and _key(row)[4] == args.cold:
                 print("| " + " | ".join(cells(row)) + " |")
 
 
