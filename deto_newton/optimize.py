@@ -139,7 +139,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     else:
         state = OptimizationState(step=0, chi=validate_design(scene, None), displacements=None, history=[])
     resumed = state.history[-1] if state.history else None  # the last step of a resumed run
-    converged = resumed is not None and resumed.get("undamped_change", resumed["max_change"]) < opt.tol
+    converged = (resumed is not None and resumed.get("undamped_change", resumed["max_change"]) < opt.tol
+                 and not resumed.get("held"))
     reason = "converged" if converged else "max-steps"
     started = time.perf_counter()
     result = None

@@ -142,3 +142,24 @@ def test_a_resumed_run_with_adapted_limits_ends_as_the_uninterrupted_one(tmp_pat
     assert np.array_equal(resumed.chi, whole.chi)
     columns = ("energy", "max_change", "narrowed", "held", "min_move", "alpha")
     assert [[r[c] for c in columns] for r in resumed.history] == [[r[c] for c in columns] for r in whole.history]
+
+
+def test_a_resumed_run_whose_last_step_was_held_back_goes_on(tmp_path):
+    """A step whose change was below tol only because particles were held at narrowed limits is not
+    convergence after a resume either."""
+    import json
+
+    from deto_newton.checkpoint import load_checkpoint, save_checkpoint
+    from deto_newton.optimize import _fingerprint
+
+    scene = dn.load_case("cantilever", nelx=20, nely=7)
+    checkpoint = tmp_path / "checkpoint.npz"
+    dn.optimize(scene, progress=False, max_steps=10, checkpoint=checkpoint)
+    fingerprint = str(np.load(checkpoint)["fingerprint"])
+    assert fingerprint == _fingerprint(scene, "newton", {})
+    state = load_checkpoint(checkpoint, fingerprint)
+    state.history[-1] = {**state.history[-1], "undamped_change": 0.0, "max_change": 0.0, "held": 3}
+    save_checkpoint(checkpoint, state, fingerprint)
+    resumed = dn.optimize(scene, progress=False, max_steps=11, checkpoint=checkpoint, resume=True)
+    assert len(resumed.history) == 11 and not resumed.converged
+    assert json.loads(str(np.load(checkpoint)["history"]))[-1]["step"] == 11
