@@ -139,8 +139,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     else:
         state = OptimizationState(step=0, chi=validate_design(scene, None), displacements=None, history=[])
     resumed = state.history[-1] if state.history else None  # the last step of a resumed run
-    converged = (resumed is not None and resumed.get("undamped_change", resumed["max_change"]) < opt.tol
-                 and not resumed.get("held"))
+    converged = resumed is not None and _settled(resumed, opt.tol)
     reason = "converged" if converged else "max-steps"
     started = time.perf_counter()
     result = None
@@ -182,7 +181,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         change = float(np.max(np.abs(new_chi - state.chi)))
         undamped = _undamped_change(state.chi, s_hat, target_volume, opt, limits, alpha, change)
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
-        held = _held(new_chi - state.chi, state, limits, move_scale)
+        held = _held(new_chi - state.chi, state, limits, opt.move)
         record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped,
                       narrowed=0 if move_scale is None else int(np.count_nonzero(move_scale < 1.0)),
                       held=held, min_move=float(np.min(limits)))
@@ -195,7 +194,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         reporter(record)
         if callback is not None:
             callback(OptimizationStep(record, analysed_chi, result))
-        if undamped < opt.tol and held == 0:  # small because of α or of a narrowed limit: not an optimum
+        if _settled(record, opt.tol):
             converged, reason = True, "converged"
     reporter(None)
     final = None
@@ -214,6 +213,15 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         stats={"steps": state.step, "protocol": protocol,
                "warm_path": bool(warm_start and protocol == "path" and opt.warm_path)},
     )
+
+
+def _settled(record: dict, tol: float) -> bool:
+    """Has the run converged with the step ``record``: the update with the full α changes χ by less
+    than ``tol`` (a damped update is small because α is), no particle is held back at a narrowed
+    limit (:func:`_held`), and the update was not redone by a retreat (its design is still to be
+    analysed)?"""
+    return (record.get("undamped_change", record["max_change"]) < tol and not record.get("held")
+            and not record.get("retreats"))
 
 
 def _next_move(history: list[dict], full_move: float) -> float:
@@ -252,15 +260,16 @@ def _adapted_move_scale(state: OptimizationState, trial_change: np.ndarray) -> n
     return np.clip(scale, MIN_MOVE_SCALE, 1.0)
 
 
-def _held(change: np.ndarray, state: OptimizationState, limits, move_scale: np.ndarray | None) -> int:
-    """How many particles the update ``change`` moves by their whole narrowed limit (``move_scale`` < 1)
-    in the direction of their last change: they are held back, not settled, so the run has not
-    converged however small their move (their limits grow back by MOVE_GROW a step)."""
-    if move_scale is None:
+def _held(change: np.ndarray, state: OptimizationState, limits: float | np.ndarray, full_move: float) -> int:
+    """How many particles the update ``change`` moves by their whole limit, where that limit is
+    narrowed below ``full_move`` (by :func:`_adapted_move_scale` or by a retreat), in the direction of
+    their last change: they are held back, not settled, so the run has not converged however small
+    their move (their limits grow back by MOVE_GROW, and a retreat's doubles back, a step)."""
+    if state.analysed_chi is None:
         return 0
     last_change = state.chi - state.analysed_chi
-    at_limit = np.abs(change) >= 0.999 * limits
-    return int(np.count_nonzero(at_limit & (move_scale < 1.0) & (np.sign(change) * np.sign(last_change) > 0)))
+    at_narrowed_limit = (np.abs(change) >= 0.999 * limits) & (limits < full_move)
+    return int(np.count_nonzero(at_narrowed_limit & (np.sign(change) * np.sign(last_change) > 0)))
 
 
 def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, opt, move: float | np.ndarray,

@@ -100,11 +100,13 @@ def test_a_particle_held_at_its_narrowed_limit_is_not_settled():
     chi = np.full(3, 0.5)
     last = np.array([0.002, 0.002, -0.002])
     state = OptimizationState(step=3, chi=chi, displacements=None, history=[], analysed_chi=chi - last)
-    scale = np.array([0.02, 0.02, 1.0])
-    limits = 0.1 * scale
-    assert _held(np.array([0.002, -0.002, -0.002]), state, limits, scale) == 1  # only the first: same way, at its limit
-    assert _held(np.array([0.001, 0.001, -0.1]), state, limits, scale) == 0  # inside the limit / not narrowed
-    assert _held(np.array([0.002, 0.002, 0.0]), state, limits, None) == 0  # fixed limits
+    limits = 0.1 * np.array([0.02, 0.02, 1.0])
+    assert _held(np.array([0.002, -0.002, -0.002]), state, limits, 0.1) == 1  # only the first: same way, at its limit
+    assert _held(np.array([0.001, 0.001, -0.1]), state, limits, 0.1) == 0  # inside the limit / not narrowed
+    assert _held(np.array([0.002, 0.002, 0.0]), state, 0.1, 0.1) == 0  # the full limit
+    assert _held(np.array([0.002, 0.002, -0.002]), state, 0.002, 0.1) == 3  # a retreat's halvings narrow every limit
+    assert _held(np.array([0.002, 0.002, -0.002]), OptimizationState(step=0, chi=chi, displacements=None, history=[]),
+                 0.002, 0.1) == 0  # the first update has no last change
 
 
 @pytest.fixture(scope="module")
@@ -163,3 +165,14 @@ def test_a_resumed_run_whose_last_step_was_held_back_goes_on(tmp_path):
     resumed = dn.optimize(scene, progress=False, max_steps=11, checkpoint=checkpoint, resume=True)
     assert len(resumed.history) == 11 and not resumed.converged
     assert json.loads(str(np.load(checkpoint)["history"]))[-1]["step"] == 11
+
+
+def test_a_step_is_settled_only_with_a_small_full_alpha_update_nothing_held_and_no_retreat():
+    from deto_newton.optimize import _settled
+
+    small = {"max_change": 0.001, "undamped_change": 0.002, "held": 0, "retreats": 0}
+    assert _settled(small, 0.004)
+    assert not _settled({**small, "undamped_change": 0.005}, 0.004)  # small only because α was halved
+    assert not _settled({**small, "held": 2}, 0.004)  # particles held back at narrowed limits
+    assert not _settled({**small, "retreats": 1}, 0.004)  # redone: its design is still to be analysed
+    assert _settled({"max_change": 0.001}, 0.004)  # a history written before these columns existed
