@@ -118,7 +118,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     kept for the rest of the run (columns ``narrowed``: particles below the full limit, ``min_move``,
     ``held``). A run that never oscillates is plain OC. The run has converged when the update with
     the full α would change χ by less than ``optimization.tol`` (``undamped_change``; a damped
-    update is small because α is) and no particle is held at a narrowed limit (:func:`_held`).
+    update is small because α is) and no particle is held at a narrowed limit (:func:`_held`):
+    :func:`_settled`, the same test after a step and on resume.
     """
     opt = scene.optimization
     spec = solver_spec(solver)
