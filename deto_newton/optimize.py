@@ -169,13 +169,13 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         move = _next_move(state.history, opt.move)
         alpha = _next_alpha(state.history, opt.alpha)
         new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
-        move_scale = None
-        if opt.adapt_move and (state.move_scale is not None or _reverses(new_chi - state.chi, state, move)):
+        oscillating = _reverses(new_chi - state.chi, state, move)
+        move_scale, limits = None, move
+        if opt.adapt_move and (state.move_scale is not None or oscillating):
             move_scale = _adapted_move_scale(state, new_chi - state.chi)  # a reversal has a last change
-            new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move * move_scale,
-                                   chi_min=opt.chi_min)
-        limits = move if move_scale is None else move * move_scale
-        oscillating = _reverses(new_chi - state.chi, state, limits)
+            limits = move * move_scale
+            new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=limits, chi_min=opt.chi_min)
+            oscillating = _reverses(new_chi - state.chi, state, limits)
         if oscillating and 0.5 * alpha >= MIN_ALPHA_FRACTION * opt.alpha:
             alpha *= 0.5
             new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=limits, chi_min=opt.chi_min)
@@ -254,11 +254,16 @@ def _adapted_move_scale(state: OptimizationState, trial_change: np.ndarray) -> n
     damps such a cycle, and one that grows back frees a particle that keeps its direction."""
     if state.analysed_chi is None:
         return None
-    last_change = state.chi - state.analysed_chi
     scale = np.ones_like(trial_change) if state.move_scale is None else state.move_scale
-    turn = np.sign(trial_change) * np.sign(last_change)
+    turn = _direction_kept(trial_change, state)
     scale = np.where(turn < 0, MOVE_SHRINK * scale, np.where(turn > 0, MOVE_GROW * scale, scale))
     return np.clip(scale, MIN_MOVE_SCALE, 1.0)
+
+
+def _direction_kept(change: np.ndarray, state: OptimizationState) -> np.ndarray:
+    """Per particle, +1 where ``change`` keeps the direction of the last change of χ
+    (``state.chi − state.analysed_chi``), −1 where it turns back, 0 where either is zero."""
+    return np.sign(change) * np.sign(state.chi - state.analysed_chi)
 
 
 def _held(change: np.ndarray, state: OptimizationState, limits: float | np.ndarray, full_move: float) -> int:
@@ -268,9 +273,8 @@ def _held(change: np.ndarray, state: OptimizationState, limits: float | np.ndarr
     their move (their limits grow back by MOVE_GROW, and a retreat's doubles back, a step)."""
     if state.analysed_chi is None:
         return 0
-    last_change = state.chi - state.analysed_chi
     at_narrowed_limit = (np.abs(change) >= 0.999 * limits) & (limits < full_move)
-    return int(np.count_nonzero(at_narrowed_limit & (np.sign(change) * np.sign(last_change) > 0)))
+    return int(np.count_nonzero(at_narrowed_limit & (_direction_kept(change, state) > 0)))
 
 
 def _undamped_change(chi: np.ndarray, s_hat: np.ndarray, target_volume: float, opt, move: float | np.ndarray,
