@@ -6,7 +6,10 @@ import numpy as np
 import pytest
 
 import deto_newton as dn
+from deto_newton.filtering import SensitivityFilter
 from deto_newton.oc import oc_update
+from deto_newton.scene import equilibrium_problem
+from deto_newton.sensitivity import sensitivities
 
 optimize_module = importlib.import_module("deto_newton.optimize")  # the package exports the function too
 
@@ -15,6 +18,21 @@ def _scene(adapt_move=False):
     """The 24 × 9 cantilever; with fixed move limits unless ``adapt_move`` (the hand-made updates
     below then take one move limit for every particle)."""
     return dn.load_case("cantilever", nelx=24, nely=9, adapt_move=adapt_move)
+
+
+def _filtered_sensitivities(scene, report):
+    """ŝ of the design an OC step analysed (``report``: what ``callback`` received), as the loop makes them."""
+    o, lattice = scene.optimization, scene.lattice
+    problem = equilibrium_problem(scene, report.chi)
+    s = sensitivities(report.chi, lattice.bonds, problem.potential.energy(report.equilibrium.elongations), o.p)
+    return SensitivityFilter.from_lattice(lattice, o.r_min, o.beta)(report.chi, s) if o.filter else s
+
+
+def _step_2_oscillates(monkeypatch):
+    """Step 2's update is taken for an oscillation (_reverses true on it), whatever it is."""
+    real_reverses = optimize_module._reverses
+    monkeypatch.setattr(optimize_module, "_reverses",
+                        lambda change, state, move: state.step == 1 or real_reverses(change, state, move))
 
 
 def _failing_designs(monkeypatch, fail_calls):
@@ -62,15 +80,8 @@ def test_the_retreat_is_the_oc_update_with_half_the_move(monkeypatch):
     seen = []
     opt = dn.optimize(scene, progress=False, max_steps=3, callback=lambda report: seen.append(report))
     # redo step 2's update by hand from its analysed design and sensitivities
-    from deto_newton.filtering import SensitivityFilter
-    from deto_newton.scene import equilibrium_problem
-    from deto_newton.sensitivity import sensitivities
-
     o, lattice = scene.optimization, scene.lattice
-    chi_2, result_2 = seen[1].chi, seen[1].equilibrium
-    problem = equilibrium_problem(scene, chi_2)
-    s = sensitivities(chi_2, lattice.bonds, problem.potential.energy(result_2.elongations), o.p)
-    s_hat = SensitivityFilter.from_lattice(lattice, o.r_min, o.beta)(chi_2, s) if o.filter else s
+    chi_2, s_hat = seen[1].chi, _filtered_sensitivities(scene, seen[1])
     expected, _ = oc_update(chi_2, s_hat, o.f * lattice.n_particles, alpha=o.alpha, move=o.move / 2,
                             chi_min=o.chi_min)
     np.testing.assert_array_equal(seen[2].chi, expected)
@@ -82,26 +93,17 @@ def test_a_retreat_halves_every_particle_s_adapted_limit(monkeypatch):
     (step 2's update made to oscillate, so that its limits adapt, and its α halved with it)."""
     scene = _scene(adapt_move=True)
     _failing_designs(monkeypatch, {3})
-    real_reverses = optimize_module._reverses
-    monkeypatch.setattr(optimize_module, "_reverses",
-                        lambda change, state, move: state.step == 1 or real_reverses(change, state, move))
+    _step_2_oscillates(monkeypatch)
     scales = []
     real_scale = optimize_module._adapted_move_scale
     monkeypatch.setattr(optimize_module, "_adapted_move_scale",
                         lambda state, change: scales.append(real_scale(state, change)) or scales[-1])
     seen = []
     opt = dn.optimize(scene, progress=False, max_steps=3, callback=lambda report: seen.append(report))
-    from deto_newton.filtering import SensitivityFilter
-    from deto_newton.scene import equilibrium_problem
-    from deto_newton.sensitivity import sensitivities
-
     o, lattice = scene.optimization, scene.lattice
     scale_2 = scales[0]  # step 2's limits, the first: step 1 has no last change to turn back against
     assert np.any(scale_2 < 1.0) and opt.history[1]["alpha"] == o.alpha / 2
-    chi_2 = seen[1].chi
-    problem = equilibrium_problem(scene, chi_2)
-    s = sensitivities(chi_2, lattice.bonds, problem.potential.energy(seen[1].equilibrium.elongations), o.p)
-    s_hat = SensitivityFilter.from_lattice(lattice, o.r_min, o.beta)(chi_2, s)
+    chi_2, s_hat = seen[1].chi, _filtered_sensitivities(scene, seen[1])
     expected, _ = oc_update(chi_2, s_hat, o.f * lattice.n_particles, alpha=o.alpha / 2, move=0.5 * o.move * scale_2,
                             chi_min=o.chi_min)
     np.testing.assert_array_equal(seen[2].chi, expected)
@@ -114,22 +116,14 @@ def test_a_damped_update_is_redone_with_its_own_damping(monkeypatch):
     records the full-α update's change at the halved move limit as ``undamped_change``."""
     scene = _scene()
     _failing_designs(monkeypatch, {3})
-    real_reverses = optimize_module._reverses
-    monkeypatch.setattr(optimize_module, "_reverses",
-                        lambda change, state, move: state.step == 1 or real_reverses(change, state, move))
+    _step_2_oscillates(monkeypatch)
     seen = []
     opt = dn.optimize(scene, progress=False, max_steps=3, callback=lambda report: seen.append(report))
     o, n = scene.optimization, scene.lattice.n_particles
     step_2 = opt.history[1]
     assert step_2["alpha"] == o.alpha / 2 and step_2["retreats"] == 1 and step_2["move"] == o.move / 2
     chi_2, chi_3 = seen[1].chi, seen[2].chi
-    from deto_newton.filtering import SensitivityFilter
-    from deto_newton.scene import equilibrium_problem
-    from deto_newton.sensitivity import sensitivities
-
-    problem = equilibrium_problem(scene, chi_2)
-    s = sensitivities(chi_2, scene.lattice.bonds, problem.potential.energy(seen[1].equilibrium.elongations), o.p)
-    s_hat = SensitivityFilter.from_lattice(scene.lattice, o.r_min, o.beta)(chi_2, s) if o.filter else s
+    s_hat = _filtered_sensitivities(scene, seen[1])
     damped, _ = oc_update(chi_2, s_hat, o.f * n, alpha=o.alpha / 2, move=o.move / 2, chi_min=o.chi_min)
     undamped, _ = oc_update(chi_2, s_hat, o.f * n, alpha=o.alpha, move=o.move / 2, chi_min=o.chi_min)
     np.testing.assert_array_equal(chi_3, damped)
