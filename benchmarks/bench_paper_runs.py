@@ -104,7 +104,8 @@ def main():
     print("\n| " + " | ".join(HEADER) + " |\n|" + "---|" * len(HEADER))
     for case, material in runs:
         for row in table:
-            if _key(row)[:2] == (case, material) and _key(row)[2] == args.protocol and _key(row)[4] == args.cold:
+            run_case, run_material, protocol, _, cold = _key(row)  # every step cap
+            if (run_case, run_material, protocol, cold) == (case, material, args.protocol, args.cold):
                 print("| " + " | ".join(cells(row)) + " |")
 
 
