@@ -3,7 +3,9 @@ the paper's weak_c cases and the cantilevers, run to ``--max-steps``: how each e
 last max changes and U values, and how many steps the oscillation damping acted on.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_oscillation.py [--max-steps 200] [--fixed-moves]
-``--fixed-moves`` sets optimization.adapt_move = false (α damping alone). Plain OC for comparison:
+     [--chi-test-only]
+``--fixed-moves`` sets optimization.adapt_move = false (α damping alone); ``--chi-test-only`` sets
+optimization.objective_tol = 0 (no "objective-settled" stop: the χ test alone). Plain OC for comparison:
 the same with the optimiser of commit 0b37570 (`git checkout 0b37570 -- deto_newton/optimize.py`,
 then restore it).
 """
@@ -21,9 +23,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--max-steps", type=int, default=200)
     parser.add_argument("--fixed-moves", action="store_true", help="optimization.adapt_move = false")
+    parser.add_argument("--chi-test-only", action="store_true", help="optimization.objective_tol = 0")
     args = parser.parse_args()
     for case, material, nelx, nely in SCENES:
-        scene = dn.load_case(case, material=material, nelx=nelx, nely=nely, adapt_move=not args.fixed_moves)
+        chi_test_only = {"objective_tol": 0.0} if args.chi_test_only else {}
+        scene = dn.load_case(case, material=material, nelx=nelx, nely=nely, adapt_move=not args.fixed_moves,
+                             **chi_test_only)
         t0 = time.perf_counter()
         opt = dn.optimize(scene, progress=False, max_steps=args.max_steps)
         h = opt.history

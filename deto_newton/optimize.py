@@ -31,6 +31,7 @@ MIN_ALPHA_FRACTION = 1 / 16  # the damping exponent is not halved below this fra
 # move limit multiplied by MOVE_SHRINK, one that keeps its direction by MOVE_GROW, within
 # [MIN_MOVE_SCALE, 1] x optimization.move
 MOVE_SHRINK, MOVE_GROW, MIN_MOVE_SCALE = 0.7, 1.2, 0.01
+OBJECTIVE_WINDOW = 10  # optimization.objective_tol: the steps over which U_tot must stay within the band
 
 
 class OptimizationStep(dict):
@@ -51,7 +52,9 @@ class OptimizationResult:
     history: list[dict]
     equilibrium: EquilibriumResult | None
     converged: bool
-    reason: str  # "converged" (max |Δχ| < tol), "max-steps", "equilibrium-failed" (no retreat left: _retreat)
+    # "converged" (max |Δχ| < tol) or "objective-settled" (_objective_settled); "max-steps",
+    # "equilibrium-failed" (no retreat left: _retreat)
+    reason: str
     seconds: float = 0.0
     stats: dict = field(default_factory=dict)
 
@@ -119,7 +122,10 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     ``held``). A run that never oscillates is plain OC. The run has converged when the update with
     the full α would change χ by less than ``optimization.tol`` (``undamped_change``; a damped
     update is small because α is) and no particle is held at a narrowed limit (:func:`_held`):
-    :func:`_settled`, the same test after a step and on resume.
+    :func:`_settled` (reason "converged"). A run whose limits adapted has also converged when U_tot
+    stays within ``optimization.objective_tol`` over OBJECTIVE_WINDOW steps (reason
+    "objective-settled": :func:`_objective_settled`). :func:`_stop_reason` is the one test, after a
+    step and on resume.
     """
     opt = scene.optimization
     spec = solver_spec(solver)
@@ -140,8 +146,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     else:
         state = OptimizationState(step=0, chi=validate_design(scene, None), displacements=None, history=[])
     resumed = state.history[-1] if state.history else None  # the last step of a resumed run
-    converged = resumed is not None and _settled(resumed, opt.tol)
-    reason = "converged" if converged else "max-steps"
+    reason = _stop_reason(state.history, opt) if resumed is not None else None
+    converged = reason is not None
+    reason = reason or "max-steps"
     started = time.perf_counter()
     result = None
     workspace = Workspace(equilibrium_problem(scene, state.chi)) if spec.takes_workspace else None
@@ -195,8 +202,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         reporter(record)
         if callback is not None:
             callback(OptimizationStep(record, analysed_chi, result))
-        if _settled(record, opt.tol):
-            converged, reason = True, "converged"
+        reason = _stop_reason(state.history, opt) or reason
+        converged = reason != "max-steps"
     reporter(None)
     final = None
     if reason != "equilibrium-failed":
@@ -214,6 +221,33 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         stats={"steps": state.step, "protocol": protocol,
                "warm_path": bool(warm_start and protocol == "path" and opt.warm_path)},
     )
+
+
+def _stop_reason(history: list[dict], opt) -> str | None:
+    """Why the run has converged with the last step of ``history`` ("converged": :func:`_settled`,
+    "objective-settled": :func:`_objective_settled`), or None while it goes on."""
+    last = history[-1]
+    if _settled(last, opt.tol):
+        return "converged"
+    if _objective_settled(history, opt.objective_tol):
+        return "objective-settled"
+    return None
+
+
+def _objective_settled(history: list[dict], rtol: float) -> bool:
+    """Has a run whose move limits adapted (it oscillated: ``narrowed`` particles) settled in its
+    objective: U_tot within ``rtol`` (relative to its mean) over the last OBJECTIVE_WINDOW steps,
+    none of them redone by a retreat and all with the same number of snaps?
+
+    Such a run can wander in a flat valley: on doubly_fixed_beam weak_c U_tot stayed within 0.05 %
+    for 30 steps while particles still moved 0.02–0.09 (README); the χ test alone never ends it."""
+    window = history[-OBJECTIVE_WINDOW:]
+    if rtol <= 0 or len(window) < OBJECTIVE_WINDOW or not all(r.get("narrowed") for r in window):
+        return False
+    if any(r.get("retreats") for r in window) or len({r.get("snaps") for r in window}) > 1:
+        return False
+    objectives = np.array([r["objective"] for r in window])
+    return float(np.ptp(objectives)) <= rtol * abs(float(np.mean(objectives)))
 
 
 def _settled(record: dict, tol: float) -> bool:

@@ -17,7 +17,9 @@ TOML schema (every key but the marked ones has a default)::
                     warm_path = true (Newton's path: each OC step's levels from the previous design's
                     states, the reported final design from rest; false: every design from rest),
                     adapt_move = true (once the design oscillates, per-particle move limits that
-                    shrink where χ turns back)
+                    shrink where χ turns back),
+                    objective_tol = 1e-3 (once the limits adapted: also converged when U_tot stays
+                    within this relative band over 10 steps; 0: off)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
@@ -90,7 +92,7 @@ SHORTCUTS = {  # load_case / with_overrides keyword -> dotted TOML key
     "nelx": "lattice.nelx", "nely": "lattice.nely",
     "diameter": "lattice.diameter_mm", "diameter_mm": "lattice.diameter_mm",
     **{k: f"optimization.{k}" for k in ("f", "p", "chi_min", "move", "tol", "max_steps", "r_min", "beta",
-                                        "alpha", "filter", "warm_path", "adapt_move")},
+                                        "alpha", "filter", "warm_path", "adapt_move", "objective_tol")},
     "geometric_nonlinearity": "physics.geometric_nonlinearity", "grounding": "physics.grounding",
     "mass_mg": "physics.mass_mg",
     "solver": "solver.name", "name": "name", "description": "description",
@@ -127,6 +129,9 @@ class OptimizationSettings:
     # its update turns back against its last one and grows back (x MOVE_GROW, up to move) where it
     # keeps its direction (optimize.py); a run that never oscillates is plain OC either way
     adapt_move: bool = True
+    # a run whose move limits adapted has converged when U_tot stays within this relative band over
+    # OBJECTIVE_WINDOW steps (a flat valley: optimize.py); 0 turns it off
+    objective_tol: float = 1e-3
 
 
 @dataclass(frozen=True)

@@ -60,7 +60,8 @@ class Run:
 
     @property
     def converged(self) -> bool:
-        return self.record.get("reason") == "converged"
+        """Did the OC run converge (by any of its stop rules: optimize.py's _stop_reason)?"""
+        return bool(self.record.get("converged", self.record.get("reason") == "converged"))
 
 
 def load_curve(root: Path, task: Task, record: dict, design_material: str) -> Curve | None:
