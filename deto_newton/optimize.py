@@ -119,7 +119,12 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     (history columns ``alpha``, ``oscillating``). With ``optimization.adapt_move`` (the default) the
     first oscillating update also starts per-particle move limits (:func:`_adapted_move_scale`),
     kept for the rest of the run (columns ``narrowed``: particles below the full limit, ``min_move``,
-    ``held``). A run that never oscillates is plain OC. The run has converged when the update with
+    ``held``). From then on too, with ``optimization.average_sensitivities`` (the default), each
+    update uses the mean of its filtered sensitivities and the last update's (the history averaging
+    of BESO, Huang & Xie 2007): where a design change makes the structure snap differently the
+    sensitivities jump, and the update from either side of that boundary points across it (history
+    column ``averaged``). A run
+    that never oscillates is plain OC. The run has converged when the update with
     the full α would change χ by less than ``optimization.tol`` (``undamped_change``; a damped
     update is small because α is) and no particle is held at a narrowed limit (:func:`_held`):
     :func:`_settled` (reason "converged"). A run whose limits adapted has also converged when U_tot
@@ -173,6 +178,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         unit_energies = problem.potential.energy(result.elongations)
         s = sensitivities(state.chi, lattice.bonds, unit_energies, opt.p)
         s_hat = design_filter(state.chi, s) if design_filter is not None else s
+        averaged = opt.average_sensitivities and _has_oscillated(state)
+        if averaged:
+            s_hat = 0.5 * (s_hat + state.s_hat)
         move = _next_move(state.history, opt.move)
         alpha = _next_alpha(state.history, opt.alpha)
         new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
@@ -191,6 +199,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
         held = _held(new_chi - state.chi, state, limits, opt.move)
         record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped,
+                      averaged=averaged,
                       narrowed=0 if move_scale is None else int(np.count_nonzero(move_scale < 1.0)),
                       held=held, min_move=float(np.min(limits)))
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
@@ -221,6 +230,13 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         stats={"steps": state.step, "protocol": protocol,
                "warm_path": bool(warm_start and protocol == "path" and opt.warm_path)},
     )
+
+
+def _has_oscillated(state: OptimizationState) -> bool:
+    """Has an update of the run oscillated (:func:`_reverses`; with adapt_move its limits adapted),
+    with the last update's sensitivities kept (the average's other half)?"""
+    oscillated = state.move_scale is not None or any(r.get("oscillating") for r in state.history)
+    return oscillated and state.s_hat is not None
 
 
 def _stop_reason(history: list[dict], opt) -> str | None:

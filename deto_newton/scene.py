@@ -19,7 +19,8 @@ TOML schema (every key but the marked ones has a default)::
                     adapt_move = true (once the design oscillates, per-particle move limits that
                     shrink where χ turns back),
                     objective_tol = 1e-3 (once the limits adapted: also converged when U_tot stays
-                    within this relative band over 10 steps; 0: off)
+                    within this relative band over 10 steps; 0: off), average_sensitivities = true
+                    (once the design oscillates, each update's sensitivities averaged with the last)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
@@ -92,7 +93,8 @@ SHORTCUTS = {  # load_case / with_overrides keyword -> dotted TOML key
     "nelx": "lattice.nelx", "nely": "lattice.nely",
     "diameter": "lattice.diameter_mm", "diameter_mm": "lattice.diameter_mm",
     **{k: f"optimization.{k}" for k in ("f", "p", "chi_min", "move", "tol", "max_steps", "r_min", "beta",
-                                        "alpha", "filter", "warm_path", "adapt_move", "objective_tol")},
+                                        "alpha", "filter", "warm_path", "adapt_move", "objective_tol",
+                                        "average_sensitivities")},
     "geometric_nonlinearity": "physics.geometric_nonlinearity", "grounding": "physics.grounding",
     "mass_mg": "physics.mass_mg",
     "solver": "solver.name", "name": "name", "description": "description",
@@ -132,6 +134,9 @@ class OptimizationSettings:
     # a run whose move limits adapted has converged when U_tot stays within this relative band over
     # OBJECTIVE_WINDOW steps (a flat valley: optimize.py); 0 turns it off
     objective_tol: float = 1e-3
+    # from the first oscillating update on, each update uses the mean of its filtered sensitivities
+    # and the last update's (BESO's history averaging, Huang & Xie 2007; optimize.py)
+    average_sensitivities: bool = True
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,9 @@ def test_reversal_is_an_update_at_its_move_limit_pointing_back():
 def small_cantilever():
     """The 20 × 7 cantilever (lin): plain OC 2-cycles at the move limit from step ~30 on
     (U alternating 0.0094083 / 0.0094761 kN·mm, max change 0.1 to step 200). With the move limits
-    fixed, so that the α damping is what acts (with adapt_move it converges without it)."""
-    scene = dn.load_case("cantilever", nelx=20, nely=7, adapt_move=False)
+    fixed and the sensitivities not averaged, so that the α damping is what acts (with adapt_move it
+    converges without it)."""
+    scene = dn.load_case("cantilever", nelx=20, nely=7, adapt_move=False, average_sensitivities=False)
     return scene, dn.optimize(scene, progress=False)
 
 
@@ -111,10 +112,11 @@ def test_a_particle_held_at_its_narrowed_limit_is_not_settled():
 
 @pytest.fixture(scope="module")
 def cycling_weak_c():
-    """three_support_settlement, weak_c, 24 × 8: with fixed move limits (α damping alone) the run is
-    still at max_steps 150 with max changes 0.03-0.06 (U 0.17914 kN·mm); its objective jumps as designs
+    """three_support_settlement, weak_c, 24 × 8: with fixed move limits and α damping alone (the
+    sensitivities not averaged) the run is still at max_steps 150 with max changes 0.03-0.06 (U 0.17914 kN·mm); its objective jumps as designs
     snap into other states. With adapt_move it converged in 64 steps (U 0.179236 kN·mm) when the
-    limits adapted from the first update on, in 81 steps from the first oscillation on (the rule: U 0.179239)."""
+    limits adapted from the first update on, in 81 steps from the first oscillation on (the rule: U 0.179239),
+    in 66 with the sensitivities averaged from then on too (U 0.179263, bench_oscillation.py)."""
     scene = dn.load_case("three_support_settlement", material="weak_c", nelx=24, nely=8)
     return scene, dn.optimize(scene, progress=False, max_steps=150)
 
@@ -176,3 +178,33 @@ def test_a_step_is_settled_only_with_a_small_full_alpha_update_nothing_held_and_
     assert not _settled({**small, "held": 2}, 0.004)  # particles held back at narrowed limits
     assert not _settled({**small, "retreats": 1}, 0.004)  # redone: its design is still to be analysed
     assert _settled({"max_change": 0.001}, 0.004)  # a history written before these columns existed
+
+
+def test_a_run_that_does_not_oscillate_ignores_the_sensitivity_average():
+    """optimization.average_sensitivities acts only from the first oscillation on: a run that never
+    oscillates (the 45 × 15 cantilever) gives the same designs bit for bit with it off."""
+    scene = dn.load_case("cantilever", nelx=45, nely=15)
+    on = dn.optimize(scene, progress=False, max_steps=12)
+    off = dn.optimize(scene.with_overrides(average_sensitivities=False), progress=False, max_steps=12)
+    assert not any(r["oscillating"] or r["narrowed"] or r["averaged"] for r in on.history)
+    assert np.array_equal(on.chi, off.chi)
+    assert [r["energy"] for r in on.history] == [r["energy"] for r in off.history]
+
+
+def test_averaged_sensitivities_settle_a_weak_t_run_across_its_snaps():
+    """three_support_settlement weak_t 24 × 8, every design from rest: its limits adapt from step 4
+    on while designs snap differently from step to step. With the update's sensitivities averaged
+    with the last update's (Huang & Xie 2007) it converges by the χ test (38 steps, U 0.0628768
+    kN·mm when this was written); without, the χ test never ends it (objective-settled at step 62,
+    U 0.0628728)."""
+    scene = dn.load_case("three_support_settlement", material="weak_t", nelx=24, nely=8, warm_path=False)
+    averaged = dn.optimize(scene, progress=False, max_steps=100)
+    assert averaged.reason == "converged", averaged.reason
+    last = averaged.history[-1]
+    assert last["undamped_change"] < scene.optimization.tol and last["held"] == 0 and last["narrowed"] > 0
+    assert last["averaged"] and not averaged.history[0]["averaged"]
+    assert all(abs(r["volume_fraction"] - scene.optimization.f) < 1e-9 for r in averaged.history)
+    assert averaged.equilibrium.stable
+    plain = dn.optimize(scene.with_overrides(average_sensitivities=False), progress=False, max_steps=100)
+    assert plain.reason != "converged" or len(plain.history) > len(averaged.history)
+    assert averaged.equilibrium.energy > 0.999 * plain.equilibrium.energy
