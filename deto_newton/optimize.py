@@ -123,10 +123,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     update uses the mean of its filtered sensitivities and the last update's (the history averaging
     of BESO, Huang & Xie 2007): where a design change makes the structure snap differently the
     sensitivities jump, and the update from either side of that boundary points across it (history
-    column ``averaged``). A run
-    that never oscillates is plain OC. The run has converged when the update with
-    the full α would change χ by less than ``optimization.tol`` (``undamped_change``; a damped
-    update is small because α is) and no particle is held at a narrowed limit (:func:`_held`):
+    column ``averaged``). A run that never oscillates is plain OC. The run has converged when the
+    update with the full α would change χ by less than ``optimization.tol`` (``undamped_change``; a
+    damped update is small because α is) and no particle is held at a narrowed limit (:func:`_held`):
     :func:`_settled` (reason "converged"). A run whose limits adapted has also converged when U_tot
     stays within ``optimization.objective_tol`` over OBJECTIVE_WINDOW steps (reason
     "objective-settled": :func:`_objective_settled`). :func:`_stop_reason` is the one test, after a

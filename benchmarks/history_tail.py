@@ -1,0 +1,38 @@
+"""How an OC run ended, from its checkpoint's history: the ranges over its last steps of U_tot,
+max change and held particles, the snaps per step, and the steps from which its limits adapted
+and its sensitivities were averaged (the README's tables of the runs that do not converge).
+
+Run: .venv/bin/python benchmarks/history_tail.py CHECKPOINT [CHECKPOINT ...] [--last 30]
+"""
+import argparse
+import json
+
+import numpy as np
+
+
+def first_step(history: list[dict], column: str):
+    """The first step whose ``column`` is set (non-zero / true), or None."""
+    return next((r["step"] for r in history if r.get(column)), None)
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("checkpoints", nargs="+")
+    parser.add_argument("--last", type=int, default=30, help="how many of the last steps the ranges cover")
+    args = parser.parse_args()
+    for path in args.checkpoints:
+        history = json.loads(str(np.load(path)["history"]))
+        tail = history[-args.last:]
+
+        def span(column, fmt):
+            values = [r.get(column) or 0 for r in tail]
+            return f"{fmt.format(min(values))}–{fmt.format(max(values))}"
+
+        print(f"{path}: {len(history)} steps; limits adapted from step {first_step(history, 'narrowed')}, "
+              f"sensitivities averaged from step {first_step(history, 'averaged')}; over the last {len(tail)}: "
+              f"U_tot {span('objective', '{:.4g}')} kN·mm, max change {span('max_change', '{:.3f}')}, "
+              f"held {span('held', '{:d}')}, snaps {span('snaps', '{:d}')}; last U_tot {history[-1]['objective']:.6g}")
+
+
+if __name__ == "__main__":
+    main()
