@@ -74,3 +74,17 @@ def test_a_resumed_run_that_had_settled_in_its_objective_stays_settled(beam_weak
     again = dn.optimize(scene, progress=False, checkpoint=checkpoint, resume=True)  # nothing left to do
     assert again.reason == "objective-settled" and len(again.history) == steps
     assert load_checkpoint(checkpoint, _fingerprint(scene, "newton", {})).step == steps
+
+
+def test_the_command_line_says_which_rule_ended_the_run(tmp_path, capsys):
+    """The 30 × 11 cantilever (lin) oscillates from step 37 on and ends by the objective rule."""
+    import json
+
+    from deto_newton.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "cantilever", "--set", "lattice.nelx=30", "--set", "lattice.nely=11", "--out", str(out),
+                 "--quiet"]) == 0
+    assert "deto: converged (objective-settled) after" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["converged"] is True and summary["reason"] == "objective-settled"
