@@ -1,6 +1,8 @@
 """How an OC run ended, from its checkpoint's history: the ranges over its last steps of U_tot,
 max change and held particles, the snaps per step, and the steps from which its limits adapted
-and its sensitivities were averaged (the README's tables of the runs that do not converge).
+and its sensitivities were averaged (the README's tables of the runs that do not converge); and
+from its last design: how many particles are grey (0.1 < χ < 0.9) and how many the last update
+moves by 0.05 or more.
 
 Run: .venv/bin/python benchmarks/history_tail.py CHECKPOINT [CHECKPOINT ...] [--last 30]
 """
@@ -21,7 +23,10 @@ def main():
     parser.add_argument("--last", type=int, default=30, help="how many of the last steps the ranges cover")
     args = parser.parse_args()
     for path in args.checkpoints:
-        history = json.loads(str(np.load(path)["history"]))
+        data = np.load(path)
+        history = json.loads(str(data["history"]))
+        chi = data["chi"]
+        moved = np.abs(chi - data["analysed_chi"]) >= 0.05 if "analysed_chi" in data else np.zeros(chi.shape, bool)
         tail = history[-args.last:]
 
         def span(column, fmt):
@@ -31,7 +36,9 @@ def main():
         print(f"{path}: {len(history)} steps; limits adapted from step {first_step(history, 'narrowed')}, "
               f"sensitivities averaged from step {first_step(history, 'averaged')}; over the last {len(tail)}: "
               f"U_tot {span('objective', '{:.4g}')} kN·mm, max change {span('max_change', '{:.3f}')}, "
-              f"held {span('held', '{:d}')}, snaps {span('snaps', '{:d}')}; last U_tot {history[-1]['objective']:.6g}")
+              f"held {span('held', '{:d}')}, snaps {span('snaps', '{:d}')}; last U_tot {history[-1]['objective']:.6g}; "
+              f"{np.count_nonzero((chi > 0.1) & (chi < 0.9))} of {chi.size} particles grey, "
+              f"{np.count_nonzero(moved)} moved by 0.05 or more (median χ {np.median(chi[moved]) if moved.any() else 0:.2f})")
 
 
 if __name__ == "__main__":
