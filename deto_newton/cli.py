@@ -94,8 +94,10 @@ def _cmd_run(args) -> int:
     if opt.equilibrium is None:
         raise CommandError(f"the first equilibrium failed; nothing to write ({opt.reason})")
     files = write_run(out, scene, opt, args.solver, {"max_steps": args.max_steps})
-    state = (f"converged ({opt.reason})" if opt.reason != "converged" else "converged") if opt.converged \
-        else f"stopped: {opt.reason}"
+    if not opt.converged:
+        state = f"stopped: {opt.reason}"
+    else:  # by the χ test ("converged") or another stop rule, named
+        state = "converged" if opt.reason == "converged" else f"converged ({opt.reason})"
     eq = opt.equilibrium
     print(f"deto: {state} after {len(opt.history)} steps in {opt.seconds:.1f} s; "
           f"U_tot = {eq.energy:.6e} kN·mm, reaction {eq.reaction:.4g} kN; {describe_equilibrium(eq)}"

@@ -149,10 +149,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         state = load_checkpoint(checkpoint, fingerprint)
     else:
         state = OptimizationState(step=0, chi=validate_design(scene, None), displacements=None, history=[])
-    resumed = state.history[-1] if state.history else None  # the last step of a resumed run
-    reason = _stop_reason(state.history, opt) if resumed is not None else None
-    converged = reason is not None
-    reason = reason or "max-steps"
+    settled = _stop_reason(state.history, opt) if state.history else None  # a resumed run may be done
+    converged, reason = settled is not None, settled or "max-steps"
     started = time.perf_counter()
     result = None
     workspace = Workspace(equilibrium_problem(scene, state.chi)) if spec.takes_workspace else None
@@ -210,8 +208,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         reporter(record)
         if callback is not None:
             callback(OptimizationStep(record, analysed_chi, result))
-        reason = _stop_reason(state.history, opt) or reason
-        converged = reason != "max-steps"
+        settled = _stop_reason(state.history, opt)
+        if settled is not None:
+            converged, reason = True, settled
     reporter(None)
     final = None
     if reason != "equilibrium-failed":

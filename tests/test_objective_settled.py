@@ -1,6 +1,7 @@
 """A run whose move limits adapted (it oscillated) has also converged when U_tot stays within
 ``optimization.objective_tol`` over OBJECTIVE_WINDOW steps: a flat valley, where particles keep
 moving without changing the objective (issue 12, item 4; doubly_fixed_beam weak_c)."""
+import json
 from types import SimpleNamespace
 
 import numpy as np
@@ -8,6 +9,7 @@ import pytest
 
 import deto_newton as dn
 from deto_newton.checkpoint import load_checkpoint
+from deto_newton.cli import main
 from deto_newton.optimize import OBJECTIVE_WINDOW, _fingerprint, _objective_settled, _stop_reason
 
 
@@ -78,10 +80,6 @@ def test_a_resumed_run_that_had_settled_in_its_objective_stays_settled(beam_weak
 
 def test_the_command_line_says_which_rule_ended_the_run(tmp_path, capsys):
     """The 30 × 11 cantilever (lin) oscillates from step 37 on and ends by the objective rule."""
-    import json
-
-    from deto_newton.cli import main
-
     out = tmp_path / "run"
     assert main(["run", "cantilever", "--set", "lattice.nelx=30", "--set", "lattice.nely=11", "--out", str(out),
                  "--quiet"]) == 0
