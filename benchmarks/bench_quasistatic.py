@@ -1,7 +1,9 @@
 """The quasi-static path: what it costs against the full-load continuation, how fine its increments
 must be, and how damped dynamics approach it as the ramp slows.
 
-Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols     # main job: continuation, path, every design from rest (~25 min)
+Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "every level" "from rest"]
+                                   # the main job: continuation against the path with warm steps, the last
+                                   # level first (default) or every level, and every design from rest (~25 min)
      .venv/bin/python benchmarks/bench_quasistatic.py increments [--increments 0.1 0.05 ...] [--design FILE]
                                                                    # path increment convergence (~3 min)
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
@@ -46,22 +48,26 @@ def describe(result) -> str:
             f"{result.reason}  snaps: {snaps}")
 
 
-PROTOCOLS = {  # label: (Newton protocol, optimization.warm_path)
-    "continuation": ("continuation", False),
-    "path": ("path", True),  # the default: warm-started steps, the final design from rest
-    "from rest": ("path", False),  # every design from rest
+PROTOCOLS = {  # label: (Newton protocol, optimization.warm_path, Newton options)
+    "continuation": ("continuation", False, {}),
+    "path": ("path", True, {}),  # the default: warm-started steps (the last level first), the final design from rest
+    "every level": ("path", True, {"warm_final_first": False}),  # warm-started steps, every level solved
+    "from rest": ("path", False, {}),  # every design from rest
 }
 
 
-def protocols():
+def protocols(labels=None):
+    """``labels``: the rows of PROTOCOLS to run (default all; "continuation" always, the ratios' base)."""
     scene = main_job_scene()
     print(f"main job ({scene.lattice.n_particles} particles, weak): the optimisation with each protocol")
     print(f"{'protocol':>13} {'steps':>6} {'reason':>10} {'time s':>8} {'U_final kN·mm':>15} {'R kN':>9} "
           f"{'stable':>6} {'snaps':>5} {'fallback':>8} {'slowest step':>22}")
     times = {}
-    for label, (protocol, warm_path) in PROTOCOLS.items():
+    for label, (protocol, warm_path, options) in PROTOCOLS.items():
+        if labels and label not in labels and label != "continuation":
+            continue
         t0 = time.perf_counter()
-        opt = dn.optimize(scene.with_overrides(warm_path=warm_path), progress=False, protocol=protocol)
+        opt = dn.optimize(scene.with_overrides(warm_path=warm_path), progress=False, protocol=protocol, **options)
         times[label] = time.perf_counter() - t0
         eq, seconds = opt.equilibrium, [r["seconds"] for r in opt.history]
         k = int(np.argmax(seconds))
@@ -70,8 +76,8 @@ def protocols():
         print(f"{label:>13} {len(opt.history):>6} {opt.reason:>10} {times[label]:8.1f} {eq.energy:15.9f} "
               f"{eq.reaction:9.5f} {str(eq.stable):>6} {sum(r['snaps'] for r in opt.history):>5} {fallback:>8} "
               f"{slowest:>22}", flush=True)
-    print(f"time / continuation: path {times['path'] / times['continuation']:.1f}, "
-          f"from rest {times['from rest'] / times['continuation']:.1f}")
+    print("time / continuation: " + ", ".join(f"{label} {seconds / times['continuation']:.1f}"
+                                               for label, seconds in times.items() if label != "continuation"))
 
 
 def convergence_table(label: str, analyse, increments) -> None:
@@ -332,6 +338,8 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "trust",
                                            "warm", "leash"))
+    parser.add_argument("--rows", nargs="+", choices=[label for label in PROTOCOLS if label != "continuation"],
+                        help="protocols: the rows besides continuation (default all)")
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
                         help="rates: the damped-dynamics solvers to sweep")
     parser.add_argument("--slow", action="store_true", help="rates: also 1.25e-5 and 6.25e-6 mm/µs")
@@ -343,7 +351,7 @@ def main():
                         help="leash: values of solvers.newton.quasistatic.LEASH_RATIO to run (default 4, the default)")
     args = parser.parse_args()
     if args.part == "protocols":
-        protocols()
+        protocols(args.rows)
     elif args.part == "increments":
         increments(args.design, args.increments)
     elif args.part == "settings":

@@ -80,6 +80,7 @@ def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: Eq
         "protocol": result.protocol,
         "stable": result.stable,
         "snaps": len(result.events),
+        "levels": int(result.stats.get("levels_solved", 0)),  # path levels solved (1: the warm last level alone)
         "iterations": result.iterations,
         "factorisations": result.factorisations,
         "solver_seconds": result.seconds,

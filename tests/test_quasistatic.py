@@ -183,6 +183,39 @@ def test_a_warm_path_that_keeps_failing_is_dropped():
     assert cold.stats["warm_levels"] == 0
 
 
+def test_a_warm_path_whose_last_level_holds_solves_that_level_alone():
+    """Each warm level starts from the neighbour's state at that level, whatever the levels below
+    gave: where the last level's warm start converges and is certified stable, the whole warm path
+    ends in that state, bit for bit, so it is the answer at the cost of one level; the levels
+    below keep the neighbour's states for the next design."""
+    scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
+    states = dn.analyze(scene, chi=0.3).stats["path_states"]
+    chi = 0.3 + 0.02 * np.sin(np.linspace(0.0, 3 * np.pi, scene.lattice.n_particles))  # a neighbouring design
+    every = dn.analyze(scene, chi=chi, warm_path=states, warm_final_first=False)
+    last = dn.analyze(scene, chi=chi, warm_path=states)
+    assert last.stats["warm_start"] == "path, last level only" and every.stats["warm_start"] == "path"
+    assert last.stable is every.stable is True and not every.events
+    assert last.energy == every.energy and np.array_equal(last.displacements, every.displacements)
+    kept = last.stats["path_states"]
+    assert np.array_equal(kept[:-1], states[:-1]) and np.array_equal(kept[-1], last.displacements.ravel())
+    assert last.stats["certificate_factorisations"] <= 2 < len(states) <= every.stats["certificate_factorisations"]
+
+
+def test_a_warm_last_level_that_is_unstable_takes_the_whole_path():
+    """The weak column's warm path along its straight (unstable past λ ≈ 0.67) states: the last
+    level converges straight and is not certified, so every level is solved, the snaps located,
+    into the buckled state of the path from rest."""
+    from solvers.newton.quasistatic import path_levels
+
+    problem = weak_column(0.2)
+    cold = newton.solve(problem)
+    straight = newton.solve(problem, protocol="continuation")
+    assert straight.stable is False
+    warm = newton.solve(problem, warm_path=np.outer(path_levels(0.025), straight.displacements.ravel()))
+    assert warm.stats["warm_start"] == "path" and warm.stats["warm_levels"] == 40
+    assert warm.stable is True and warm.events and warm.energy == pytest.approx(cold.energy, rel=1e-9)
+
+
 @pytest.mark.xfail(strict=True, reason="known limitation (README): on a warm path the side a symmetric design "
                                        "buckles to is decided by round-off in the neighbour's states")
 def test_a_design_that_snaps_sideways_ends_where_its_own_path_does_however_round_off_tips_the_warm_path(tmp_path):
@@ -282,6 +315,8 @@ def test_bad_path_options_are_named():
         newton.solve(problem, warm_path=np.zeros((3, 8)))
     with pytest.raises(ValueError, match="abort_off_branch"):
         newton.solve(problem, abort_off_branch="yes")
+    with pytest.raises(ValueError, match="warm_final_first"):
+        newton.solve(problem, warm_final_first="yes")
     with pytest.raises(ValueError, match="shift_cg"):
         newton.solve(problem, shift_cg=1)
 
@@ -300,6 +335,21 @@ def test_the_optimisers_reported_state_is_its_final_designs_path_from_rest(case,
         assert (max(step_warm_levels) > 0) is warm_path and step_warm_levels[0] == 0
         assert opt.equilibrium.stats["warm_levels"] == 0 and opt.equilibrium.stable is True
         assert opt.equilibrium.energy == cold.energy and len(opt.equilibrium.events) == len(cold.events)
+
+
+def test_the_optimisers_last_level_first_changes_the_cost_not_the_states():
+    """three_support_top weak at 30 × 12, four OC steps: after the first (from rest, every level)
+    each step's last level alone is certified stable (history column ``levels`` = 1), and every
+    step's objective is the whole warm path's (``warm_final_first = false``), bit for bit: on these
+    steps the whole path keeps its warm start to the last level."""
+    scene = dn.load_case("three_support_top", material="weak", nelx=30, nely=12)
+    first = dn.optimize(scene, progress=False, max_steps=4)
+    every = dn.optimize(scene, progress=False, max_steps=4, warm_final_first=False)
+    assert [r["levels"] for r in first.history] == [40, 1, 1, 1]
+    assert [r["levels"] for r in every.history] == [40] * 4
+    assert [r["objective"] for r in first.history] == [r["objective"] for r in every.history]
+    assert np.array_equal(first.chi, every.chi)
+    assert sum(r["factorisations"] for r in first.history[1:]) < sum(r["factorisations"] for r in every.history[1:]) / 5
 
 
 @pytest.mark.xfail(strict=True, reason="issue 10: a warm path can settle off the design's own path (README, "

@@ -33,11 +33,13 @@ failed_factorisations, analyses (symbolic), final_tangent ("true", "partial", "p
 cap, option trust_steps), shift_cg_iterations (CG on the unshifted tangent where the
 factor was shifted: tangent.Linearisation.step), failed_true_tangents, last_failed_dof
 (particle and direction of the last failed factorisation), linear_solver, warm_start
-("none", "used", "failed, restarted cold"), seconds_{assembly, evaluation, factorisation, solve}, criterion,
+("none", "used", "failed, restarted cold"; the path: "path", "path, last level only", "path, dropped
+after load factor …"), seconds_{assembly, evaluation, factorisation, solve}, criterion,
 residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback,
 certificate_factorisations and certificate_solves (the stability certificates' work, not in
 the result's factorisations / solves), warm_levels (protocol "path": levels started from the
-warm path), path_states ((levels, 2N), protocol "path": the states at the path's load
+warm path), levels_solved (protocol "path": load levels solved, 1 where the warm last level
+was the answer), path_states ((levels, 2N), protocol "path": the states at the path's load
 levels, a neighbouring design's warm_path).
 """
 from __future__ import annotations

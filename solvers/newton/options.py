@@ -19,13 +19,18 @@ class NewtonOptions:
     equilibrium"): load levels λ = k·path_increment, each converged (to ``level_rtol``; the
     last, the answer, to ``rtol``) and certified, a loss of stability located by bisection to
     ``locate_tolerance`` and the snap taken along the unstable mode. ``"continuation"`` is plain incremental loading (a warm start: one full-load
-    increment from a neighbouring design's state), certified only at the end.
+    increment from a neighbouring design's state), certified only at the end. With a warm path
+    (a neighbouring design's level states) ``warm_final_first`` solves the last level first and
+    stops there when it converges and is certified stable: the state the whole warm path ends
+    in, since each warm level starts from the neighbour's state at that level, unless warm
+    levels below it fail in a row and the whole path drops the warm start (quasistatic.WARM_FAILURES).
     """
 
     protocol: str = "path"  # "path" or "continuation"
     path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
     locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
     abort_off_branch: bool = True  # stop a path increment once an iterate has left the branch (quasistatic._solve_at)
+    warm_final_first: bool = True  # a warm path tries its last level first (quasistatic._final_from_warm)
     level_iterations: int = 2000  # Newton iterations per load level of the path (sub-increments included)
     snap_iterations: int = 200  # Newton iterations to settle after a snap (then L-BFGS, then as many again)
     certify: bool = True  # stability certificate of the final state (the path certifies every level)
@@ -77,4 +82,4 @@ class NewtonOptions:
         require_positive(self, "path_increment", "locate_tolerance", "certificate_tolerance", "level_rtol")
         require(self, "path_increment", self.path_increment <= 1, "must be <= 1")
         require_count(self, "snap_iterations", "level_iterations")
-        require_bool(self, "certify", "estimate_eigenvalue", "abort_off_branch")
+        require_bool(self, "certify", "estimate_eigenvalue", "abort_off_branch", "warm_final_first")

@@ -13,6 +13,9 @@ recorded as a :class:`~solvers.result.SnapEvent`. A warm path (the states of a n
 design at the same levels) starts each level close to its answer, but where the designs snap
 differently it can converge into another stable state than the path from rest;
 after WARM_FAILURES levels in a row whose warm start failed, the rest loads from its own states.
+Since a warm level's answer does not depend on the levels below it, the last level is tried first
+(``warm_final_first``, :func:`_final_from_warm`): where it converges and is certified stable it is
+the answer, at the cost of one level instead of every level.
 Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). A fall
 (after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
 (grey and void material on the force plateau: the projected model calls it flat and the line
@@ -77,6 +80,10 @@ def follow_path(session: Session, warm_path=None):
     certificate = None
     warm_failures = 0  # consecutive levels whose warm start failed
     warm_levels = 0  # levels started from the warm path
+    if warm is not None and opts.warm_final_first and not session.path:
+        final = _final_from_warm(session, levels, warm)
+        if final is not None:
+            return final
     if session.path:
         session.path.start()
     for k, target in enumerate(levels):
@@ -90,7 +97,7 @@ def follow_path(session: Session, warm_path=None):
             reason = "min-increment" if failure.reason not in ("max-iterations", "callback") else failure.reason
             return session.finish(point.u, False, reason, lam, certificate=certificate, protocol="path",
                                   events=events, last_increment_failure=failure.reason, warm_levels=warm_levels,
-                                  path_states=np.array(states) if states else None)
+                                  levels_solved=k, path_states=np.array(states) if states else None)
         warm_failures = warm_failures + 1 if warm_failed else 0
         if warm is not None and warm_failures == WARM_FAILURES:
             warm = None
@@ -103,7 +110,41 @@ def follow_path(session: Session, warm_path=None):
     if opts.estimate_eigenvalue and final is not None and final.min_eigenvalue is None:
         final = session.certify(point.u, estimate_eigenvalue=True, final=True)
     return session.finish(point.u, True, "converged", 1.0, certificate=final, protocol="path", events=events,
-                          warm_levels=warm_levels, path_states=np.array(states))
+                          warm_levels=warm_levels, levels_solved=len(states), path_states=np.array(states))
+
+
+def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
+    """The path's answer from the neighbour's state at the last level alone, or None.
+
+    A warm level starts from the neighbour's state at that level whatever the levels below it
+    gave, so where the last level's warm start converges and is certified stable the full warm
+    path ends in that same state (unless warm levels below fail in a row, WARM_FAILURES, and the
+    path drops the warm start). The other levels keep the neighbour's states for the next design.
+    """
+    ctx, problem, opts = session.ctx, session.problem, session.opts
+    ctx.rtol = None
+    start = warm_point(problem, ctx.model, warm[-1], float(levels[-1]))
+    try:
+        _, point = _solve_at(session, [(float(levels[-1]), start.u)], float(levels[-1]), start,
+                             ctx.counts.iterations + opts.level_iterations, opts.warm_iterations)
+    except Failure as failure:
+        ctx.lin.invalidate()
+        if failure.reason in ("max-iterations", "callback"):
+            raise
+        ctx.counts.failed(failure.reason)
+        return None
+    certificate = session.certify_converged(point)
+    if certificate.stable is not True:
+        ctx.monitor.note("the last level's warm start is not certified stable: the whole warm path")
+        return None
+    ctx.counts.increments += 1
+    session.extras["warm_start"] = "path, last level only"
+    if opts.estimate_eigenvalue:
+        certificate = session.certify(point.u, estimate_eigenvalue=True, final=True)
+    states = warm.copy()
+    states[-1] = point.u
+    return session.finish(point.u, True, "converged", 1.0, certificate=certificate, protocol="path", events=[],
+                          warm_levels=1, levels_solved=1, path_states=states)
 
 
 def _check_warm_path(warm_path, levels: np.ndarray, n_dofs: int):
