@@ -1,14 +1,27 @@
-"""Seconds per optimisation step and total time of the main job (three_support_top, weak, Newton).
+"""Seconds per optimisation step and total time of the main job (three_support_top, weak, Newton),
+and every step's cost in times of one CHOLMOD factorisation of the same lattice, measured in the
+same run.
 
-Run: .venv/bin/python benchmarks/bench_optimize.py [--case three_support_top] [--material weak]
-     [--nelx N --nely N] [--max-steps N] [--no-warm-start] [--protocol path|continuation]
+Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_optimize.py [--case three_support_top]
+     [--material weak] [--nelx N --nely N] [--max-steps N] [--no-warm-start] [--protocol path|continuation]
+
+Steps are grouped by how many of the path's load levels they solved: 1 where the warm last level
+was certified stable (solver.newton.warm_final_first), all of them otherwise (the first step,
+loaded from rest, and a step whose last level alone failed or was unstable). The final analysis
+is the final design's own path from rest.
 """
 import argparse
+import os
+import sys
 import time
 
 import numpy as np
 
-import deto_newton as dn
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import deto_newton as dn  # noqa: E402
+from bench_newton import one_factorisation_seconds  # noqa: E402
+from deto_newton.scene import equilibrium_problem  # noqa: E402
 
 
 def main():
@@ -27,24 +40,33 @@ def main():
     t0 = time.perf_counter()
     opt = dn.optimize(scene, progress=False, max_steps=args.max_steps, warm_start=not args.no_warm_start, **options)
     total = time.perf_counter() - t0
-    steps = len(opt.history)
-    solver_s = np.array([r["solver_seconds"] for r in opt.history])
-    step_s = np.array([r["seconds"] for r in opt.history])
-    iters = np.array([r["iterations"] for r in opt.history])
-    facts = np.array([r["factorisations"] for r in opt.history])
+    history = opt.history
+    step_s = np.array([r["seconds"] for r in history])
     eq = opt.equilibrium
+    fac_s = one_factorisation_seconds(equilibrium_problem(scene, opt.chi), eq)
     print(f"{scene.name}, {args.material}, {scene.lattice.n_particles} particles, protocol {opt.stats['protocol']}, "
           f"warm start {'off' if args.no_warm_start else 'on'}")
-    print(f"  stopped: {opt.reason} after {steps} steps; final U_tot = {eq.energy:.6e} kN·mm, reaction "
+    print(f"  stopped: {opt.reason} after {len(history)} steps; final U_tot = {eq.energy:.6e} kN·mm, reaction "
           f"{eq.reaction:.4f} kN, stable {eq.stable}, {len(eq.events)} snap(s) on its path; "
-          f"{sum(r['snaps'] for r in opt.history)} snaps over all steps")
-    print(f"  total {total:.2f} s (loop + final analysis), {total / max(steps, 1):.3f} s per step")
-    print(f"  per step: median {np.median(step_s) * 1e3:.1f} ms, of which equilibrium "
-          f"{np.median(solver_s) * 1e3:.1f} ms; Newton iterations median {np.median(iters):.0f}, "
-          f"factorisations median {np.median(facts):.0f}")
-    slowest = int(np.argmax(step_s))
-    print(f"  slowest step {slowest + 1}: {step_s[slowest]:.2f} s ({iters[slowest]} iterations, "
-          f"{facts[slowest]} factorisations); first step {step_s[0]:.2f} s (cold, includes the pattern analysis)")
+          f"{sum(r['snaps'] for r in history)} snaps over all steps")
+    final_s = total - float(np.sum(step_s))
+    print(f"  total {total:.1f} s: OC steps {np.sum(step_s):.1f} s, the final design's analysis and the rest "
+          f"{final_s:.1f} s; one factorisation {fac_s:.4f} s (the final state's tangent, median of 3)")
+    print(f"  per step: mean {np.mean(step_s):.3f} s = {np.mean(step_s) / fac_s:.1f} factorisation-times, "
+          f"median {np.median(step_s):.3f} s; the final analysis {final_s / fac_s:.0f} factorisation-times")
+    levels = np.array([r.get("levels", 0) for r in history])
+    for label, mask in (("the last level alone", levels == 1), ("every level", levels > 1),
+                        ("continuation (no levels)", levels == 0)):
+        if np.any(mask):
+            print(f"  {int(np.sum(mask)):4d} steps solving {label}: mean {np.mean(step_s[mask]):.3f} s "
+                  f"= {np.mean(step_s[mask]) / fac_s:.1f} factorisation-times, "
+                  f"{np.mean([history[i]['iterations'] for i in np.flatnonzero(mask)]):.0f} Newton iterations")
+    k = int(np.argmax(step_s))
+    slowest = history[k]
+    why = "its design loaded from rest" if k == 0 else (
+        "every level solved" if levels[k] > 1 else "the last level alone")
+    print(f"  slowest step {k + 1}: {step_s[k]:.2f} s = {step_s[k] / fac_s:.0f} factorisation-times, {why}: "
+          f"{slowest['iterations']} iterations, {slowest['factorisations']} factorisations, {slowest['snaps']} snaps")
 
 
 if __name__ == "__main__":
