@@ -355,14 +355,16 @@ def test_the_optimisers_last_level_first_changes_the_cost_not_the_states():
 @pytest.mark.xfail(strict=True, reason="issue 10: a warm path can settle off the design's own path (README, "
                                        "'Which equilibrium')")
 def test_a_warm_path_ends_where_the_designs_own_path_does():
-    """doubly_fixed_beam weak_t at 30 × 11: the design after 3 OC steps analysed on the path warm-started
-    from the third step's level states (as a fourth OC step would be) and from rest. From rest the path
-    gives U 0.0776812 kN·mm at increments 0.025, 0.0125 and 0.00625 alike; the warm path (two warm
-    levels failed at λ 0.725, the rest loaded from the warm branch's states) ends 0.4 % higher,
-    0.48 mm away, without a snap on either: another stable state."""
+    """doubly_fixed_beam weak_t at 30 × 11: the design after 3 OC steps whose analyses solved every
+    level (``warm_final_first = false``; with the last level first the optimiser's second step ends
+    in another state, and its third design has no such gap) analysed on the path warm-started from
+    the third step's level states (as a fourth OC step would be) and from rest. From rest the path
+    gives U 0.0776812 kN·mm at increments 0.025, 0.0125 and 0.00625 alike; the warm path (its last
+    level alone gives no certified state, then two warm levels fail at λ 0.725, the rest loaded from the warm
+    branch's states) ends 0.4 % higher, 0.48 mm away, without a snap on either: another stable state."""
     scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=30, nely=11)
     steps = []
-    opt = dn.optimize(scene, progress=False, max_steps=3, callback=steps.append)
+    opt = dn.optimize(scene, progress=False, max_steps=3, callback=steps.append, warm_final_first=False)
     warm = dn.analyze(scene, chi=opt.chi, warm_path=steps[-1].equilibrium.stats["path_states"])
     cold = dn.analyze(scene, chi=opt.chi)
     assert warm.stats["warm_levels"] > 0 and warm.stable is cold.stable is True
