@@ -129,7 +129,7 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
                              ctx.counts.iterations + opts.level_iterations, opts.warm_iterations)
     except Failure as failure:
         ctx.lin.invalidate()
-        if failure.reason in ("max-iterations", "callback"):
+        if failure.reason == "callback":
             raise
         ctx.counts.failed(failure.reason)
         return None
