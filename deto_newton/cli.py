@@ -21,7 +21,8 @@ from .optimize import optimize
 from .output import read_design_npz
 from .plots import plot_force_displacement
 from .potentials import potential_names
-from .run_output import PATH_POINTS, fallback_steps, force_displacement, write_run, write_step_dump
+from .run_output import (PATH_POINTS, fallback_steps, force_displacement, last_level_steps, write_run,
+                         write_step_dump)
 from .scene import load_case
 from . import paper, study, sweep
 
@@ -30,7 +31,9 @@ def _warm_text(opt) -> str:
     """"; OC steps warm-started ..." when the steps' paths started from the previous design's levels."""
     if not opt.stats.get("warm_path"):
         return ""
-    return "; OC steps warm-started on the previous design's path levels, the final design loaded from rest"
+    alone = last_level_steps(opt.history)
+    return (f"; OC steps warm-started on the previous design's path levels ({alone} of {len(opt.history)} "
+            f"by their last level alone), the final design loaded from rest")
 
 
 def _fallback_text(opt) -> str:

@@ -59,6 +59,13 @@ def fallback_steps(history) -> list[int]:
     return [int(row["step"]) for row in history if "fallback" in str(row.get("protocol") or "")]
 
 
+def last_level_steps(history) -> int:
+    """How many OC steps' analyses solved their warm path's last level alone (history ``levels`` = 1:
+    the previous design's full-load state continued and certified stable, solvers.newton
+    ``warm_final_first``)."""
+    return sum(int(row.get("levels") or 0) == 1 for row in history)
+
+
 def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str, options: dict) -> dict:
     """Write summary.json, history.csv, design.npz, dump.final.txt and PNG figures; return their paths."""
     out_dir = Path(out_dir)
@@ -93,6 +100,7 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
         "steps": len(opt.history),
         "protocol": opt.stats.get("protocol"),
         "steps_warm_path": opt.stats.get("warm_path", False),
+        "steps_last_level_only": last_level_steps(opt.history),
         "fallback_steps": fallback_steps(opt.history),
         "final": {
             "energy_kN_mm": eq.energy,

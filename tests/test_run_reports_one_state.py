@@ -27,6 +27,7 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
     assert summary["protocol"] == "path" and final["equilibrium_protocol"] == "path"
     assert summary["fallback_steps"] == [] and "FIRE fallback" not in last_line
     assert summary["steps_warm_path"] is True and "OC steps warm-started" in last_line
+    assert summary["steps_last_level_only"] == 2 and "(2 of 3 by their last level alone)" in last_line
     assert final["stable"] is True and final["certificate"]["negative_eigenvalues"] == 0
     assert final["load_factor"] == 1.0
     # the force–displacement curve is the reported state's own quasi-static path: it ends there
