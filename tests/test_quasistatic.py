@@ -187,7 +187,7 @@ def test_a_warm_path_whose_last_level_holds_solves_that_level_alone():
     """Each warm level starts from the neighbour's state at that level, whatever the levels below
     gave: where the last level's warm start converges and is certified stable, the whole warm path
     ends in that state, bit for bit, so it is the answer at the cost of one level; the levels
-    below keep the neighbour's states for the next design."""
+    below, not solved for this design, come back as NaN."""
     scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
     states = dn.analyze(scene, chi=0.3).stats["path_states"]
     chi = 0.3 + 0.02 * np.sin(np.linspace(0.0, 3 * np.pi, scene.lattice.n_particles))  # a neighbouring design
@@ -197,7 +197,7 @@ def test_a_warm_path_whose_last_level_holds_solves_that_level_alone():
     assert last.stable is every.stable is True and not every.events
     assert last.energy == every.energy and np.array_equal(last.displacements, every.displacements)
     kept = last.stats["path_states"]
-    assert np.array_equal(kept[:-1], states[:-1]) and np.array_equal(kept[-1], last.displacements.ravel())
+    assert np.isnan(kept[:-1]).all() and np.array_equal(kept[-1], last.displacements.ravel())
     assert last.stats["certificate_factorisations"] <= 2 < len(states) <= every.stats["certificate_factorisations"]
 
 
@@ -216,20 +216,28 @@ def test_a_warm_last_level_that_is_unstable_takes_the_whole_path():
     assert warm.stable is True and warm.events and warm.energy == pytest.approx(cold.energy, rel=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason="known limitation (README): on a warm path the side a symmetric design "
-                                       "buckles to is decided by round-off in the neighbour's states")
-def test_a_design_that_snaps_sideways_ends_where_its_own_path_does_however_round_off_tips_the_warm_path(tmp_path):
+@pytest.mark.parametrize("every_level", [
+    False,
+    pytest.param(True, marks=pytest.mark.xfail(strict=True, reason="known limitation (README): on a warm path "
+                                               "whose every level is known the side a symmetric design buckles "
+                                               "to is decided by round-off in the neighbour's states")),
+])
+def test_a_design_that_snaps_sideways_ends_where_its_own_path_does_however_round_off_tips_the_warm_path(
+        tmp_path, every_level):
     """The quick paper plan's doubly_fixed_beam lin design of OC step 6 is mirror-symmetric and
-    buckles sideways at λ ≈ 0.94 on its path; the previous design's (warm) states do not. Past
-    that load Newton from the neighbour's symmetric states falls to either side as round-off tips
-    it, straight into a stable buckled state, so no snap is recorded (the quick plan's design
-    came out mirrored between two factorisation modes). Checking every warm level against the
-    design's own predictor and redoing the off-branch ones from it fixes this case, but made the
-    main job's steps ~9 s instead of ~1 s (each design then follows its own snapping path):
-    not adopted."""
+    buckles sideways at λ ≈ 0.94 on its path; the previous design's (warm) states do not.
+    With the optimiser's default its warm steps solve their last level alone, so only the last
+    level is known: from the neighbour's symmetric state it is not certified stable, the levels
+    below are unknown, and the whole path loads from rest: the design's own path, whichever way
+    round-off tilts the neighbour's state. With every level known (``warm_final_first = false``)
+    Newton from the neighbour's symmetric states falls to either side as round-off tips it,
+    straight into a stable buckled state, so no snap is recorded (the quick plan's design came
+    out mirrored between two factorisation modes). Checking every warm level against the
+    design's own predictor and redoing the off-branch ones from it fixes that case, but made
+    the main job's steps ~9 s instead of ~1 s: not adopted."""
     scene = dn.load_case("doubly_fixed_beam", material="lin", nelx=30, nely=11)
     checkpoint = tmp_path / "checkpoint.npz"
-    dn.optimize(scene, max_steps=5, checkpoint=checkpoint, progress=False)
+    dn.optimize(scene, max_steps=5, checkpoint=checkpoint, progress=False, warm_final_first=not every_level)
     with np.load(checkpoint) as saved:
         chi, warm = saved["chi"].copy(), saved["path_states"].copy()
     positions = scene.lattice.positions
@@ -247,6 +255,8 @@ def test_a_design_that_snaps_sideways_ends_where_its_own_path_does_however_round
     for sign in (1.0, -1.0):
         tilted = dn.analyze(scene, chi=chi, warm_path=warm + sign * tilt)
         assert tilted.converged and tilted.stable
+        if not every_level:  # the last level alone was not the answer, and no level below is known: from rest
+            assert np.isnan(warm[:-1]).all() and tilted.stats["warm_levels"] == 0
         assert np.max(np.abs(tilted.displacements - cold.displacements)) < 1e-8, sign
 
 

@@ -66,7 +66,8 @@ def path_levels(path_increment: float) -> np.ndarray:
 def follow_path(session: Session, warm_path=None):
     """The end of the quasi-static path of the session's problem, as an EquilibriumResult.
 
-    ``warm_path``: (n_levels, 2N) displacements of a neighbouring design at the same levels.
+    ``warm_path``: (n_levels, 2N) displacements of a neighbouring design at the same levels (a
+    NaN row: that level is not known, and loads from the path's own states).
     ``result.stats["path_states"]`` holds this solve's (n_levels, 2N) states for the next one.
     """
     ctx, problem, opts = session.ctx, session.problem, session.opts
@@ -84,12 +85,14 @@ def follow_path(session: Session, warm_path=None):
         final = _final_from_warm(session, levels, warm)
         if final is not None:
             return final
+        if not np.isfinite(warm[:-1]).any():  # only the last level was known, and it did not hold: from rest
+            warm = None
     if session.path:
         session.path.start()
     for k, target in enumerate(levels):
         ctx.rtol = None if k == len(levels) - 1 else max(opts.level_rtol, opts.rtol)  # the answer: rtol
         try:
-            warm_u = None if warm is None else warm[k]
+            warm_u = warm[k] if warm is not None and np.isfinite(warm[k]).all() else None  # NaN: not known
             warm_levels += warm_u is not None
             lam, point, certificate, history, warm_failed = _advance(session, lam, point, history, float(target),
                                                                      warm_u, events, weights)
@@ -119,7 +122,9 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
     A warm level starts from the neighbour's state at that level whatever the levels below it
     gave, so where the last level's warm start converges and is certified stable the full warm
     path ends in that same state (unless warm levels below fail in a row, WARM_FAILURES, and the
-    path drops the warm start). The other levels keep the neighbour's states for the next design.
+    path drops the warm start). The levels below are returned as NaN (not solved for this
+    design): a later design that needs its whole path loads them from its own states rather than
+    from a design several steps old.
     """
     ctx, problem, opts = session.ctx, session.problem, session.opts
     ctx.rtol = None
@@ -141,7 +146,7 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
     session.extras["warm_start"] = "path, last level only"
     if opts.estimate_eigenvalue:
         certificate = session.certify(point.u, estimate_eigenvalue=True, final=True)
-    states = warm.copy()
+    states = np.full_like(warm, np.nan)  # the levels below were not solved for this design
     states[-1] = point.u
     return session.finish(point.u, True, "converged", 1.0, certificate=certificate, protocol="path", events=[],
                           warm_levels=1, levels_solved=1, path_states=states)
