@@ -4,6 +4,7 @@ same run.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_optimize.py [--case three_support_top]
      [--material weak] [--nelx N --nely N] [--max-steps N] [--no-warm-start] [--protocol path|continuation]
+     [--per-step]
 
 Steps are grouped by how many of the path's load levels they solved: 1 where the warm last level
 was certified stable (solver.newton.warm_final_first), all of them otherwise (the first step,
@@ -33,6 +34,7 @@ def main():
     parser.add_argument("--max-steps", type=int)
     parser.add_argument("--no-warm-start", action="store_true")
     parser.add_argument("--protocol", choices=("path", "continuation"), help="Newton's protocol (default: path)")
+    parser.add_argument("--per-step", action="store_true", help="also print every step's row")
     args = parser.parse_args()
     options = {"protocol": args.protocol} if args.protocol else {}
     sizes = {k: v for k, v in (("nelx", args.nelx), ("nely", args.nely)) if v}
@@ -61,6 +63,11 @@ def main():
             print(f"  {int(np.sum(mask)):4d} steps solving {label}: mean {np.mean(step_s[mask]):.3f} s "
                   f"= {np.mean(step_s[mask]) / fac_s:.1f} factorisation-times, "
                   f"{np.mean([history[i]['iterations'] for i in np.flatnonzero(mask)]):.0f} Newton iterations")
+    if args.per_step:
+        print(f"  {'step':>4} {'s':>8} {'fac-times':>9} {'levels':>6} {'iterations':>10} {'factorisations':>14} {'snaps':>5}")
+        for r, seconds in zip(history, step_s):
+            print(f"  {r['step']:4d} {seconds:8.2f} {seconds / fac_s:9.1f} {r.get('levels', 0):6d} {r['iterations']:10d} "
+                  f"{r['factorisations']:14d} {r['snaps']:5d}")
     k = int(np.argmax(step_s))
     slowest = history[k]
     why = "its design loaded from rest" if k == 0 else (
