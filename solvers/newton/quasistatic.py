@@ -109,9 +109,7 @@ def follow_path(session: Session, warm_path=None):
         states.append(point.u.copy())
         if session.path:
             session.path.add(model, lam, point)
-    final = certificate
-    if opts.estimate_eigenvalue and final is not None and final.min_eigenvalue is None:
-        final = session.certify(point.u, estimate_eigenvalue=True, final=True)
+    final = _with_eigenvalue(session, point, certificate)
     return session.finish(point.u, True, "converged", 1.0, certificate=final, protocol="path", events=events,
                           warm_levels=warm_levels, levels_solved=len(states), path_states=np.array(states))
 
@@ -144,12 +142,19 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
         return None
     ctx.counts.increments += 1
     session.extras["warm_start"] = "path, last level only"
-    if opts.estimate_eigenvalue:
-        certificate = session.certify(point.u, estimate_eigenvalue=True, final=True)
+    certificate = _with_eigenvalue(session, point, certificate)
     states = np.full_like(warm, np.nan)  # the levels below were not solved for this design
     states[-1] = point.u
     return session.finish(point.u, True, "converged", 1.0, certificate=certificate, protocol="path", events=[],
                           warm_levels=1, levels_solved=1, path_states=states)
+
+
+def _with_eigenvalue(session: Session, point: Point, certificate):
+    """The answer's certificate, with its smallest eigenpair where ``estimate_eigenvalue`` asks for it
+    (a level's own certificate has none)."""
+    if session.opts.estimate_eigenvalue and certificate is not None and certificate.min_eigenvalue is None:
+        return session.certify(point.u, estimate_eigenvalue=True, final=True)
+    return certificate
 
 
 def _check_warm_path(warm_path, levels: np.ndarray, n_dofs: int):
