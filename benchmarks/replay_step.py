@@ -80,6 +80,7 @@ def main():
           f"load factor {result.stats.get('load_factor')}, {len(result.events)} event(s), "
           f"{result.iterations} iterations, {result.factorisations} factorisations "
           f"({seen['tangent_notes']} tangent notes), L-BFGS {result.stats.get('lbfgs_iterations', 0)}, "
+          f"{result.stats.get('accepted_solves', 0)} accepted at the acceptable residual, "
           f"{time.perf_counter() - started:.1f} s")
 
 

@@ -68,4 +68,6 @@ def describe_equilibrium(result: EquilibriumResult) -> str:
         text += f"; NOT at the full load: load factor {load:.4g} ({result.reason})"
     elif not result.converged:
         text += f"; not converged ({result.reason})"
+    elif result.stats.get("criterion") == "acceptable-residual":
+        text += f"; accepted at relative residual {result.stats['relative_residual']:.1e} (crawling above rtol)"
     return text

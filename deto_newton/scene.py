@@ -428,7 +428,7 @@ def _read_solver(ctx: ParseContext, raw: Mapping) -> dict:
             key = error.names[0]
             raise ctx.unknown_option(f"solver.{solver}.{key}", sub[key], error.allowed, error.closest) from None
         except InvalidOption as error:
-            raise ctx.error(f"solver.{solver}.{error.name}", sub[error.name], error.reason) from None
+            raise ctx.error(f"solver.{solver}.{error.name}", sub.get(error.name, error.value), error.reason) from None
         out[solver] = dict(sub)
     return out
 

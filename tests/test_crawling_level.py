@@ -5,8 +5,10 @@ grey chain on the bottom edge (χ 0.13–0.21), bonded to the rest only through 
 a relative residual of 1.1e-10 against the level's 1e-10, every iteration a shifted one, void
 particles drifting by r/shift (1.3e-4 mm) each iteration. Holding the converged soft DOFs
 converges it in one step (tried at commit 4746bf3 and reverted: benchmarks/README.md); today
-Newton gains 0.5 % a step. This test fails until a level like this converges quickly; when it
-passes, remove the xfail.
+Newton gains 0.5 % a step. The first test (acceptance off) fails until a level like this
+converges quickly; when it passes, remove the xfail. By default such a level is accepted at the
+acceptable residual (``acceptable_rtol``, ``acceptable_iterations``: solvers.newton.iteration), which
+the second test checks.
 """
 from pathlib import Path
 
@@ -23,13 +25,35 @@ STATE = Path(__file__).parent / "data" / "settlement_weak_crawling_level.npz"
 
 @pytest.mark.xfail(strict=True, raises=Failure, reason="issue 10: Newton crawls at grey islands on void bonds")
 def test_a_crawling_level_converges_in_a_few_iterations(case):
+    ctx, start, load_factor = _crawling_level(case, NewtonOptions(rtol=1e-11, acceptable_iterations=0))
+    iteration.iterate(ctx, start, load_factor, 1, 10)
+    assert ctx.convergence.relative_residual < 1e-11
+
+
+def test_a_crawling_level_is_accepted_at_the_acceptable_residual(case):
+    options = NewtonOptions(rtol=1e-11)  # the level's residual crawls at 1.1e-10
+    ctx, start, load_factor = _crawling_level(case, options)
+    point, iterations = iteration.iterate(ctx, start, load_factor, 1, options.max_increment_iterations)
+    done = ctx.convergence
+    assert done.criterion == "acceptable-residual" and ctx.counts.accepted == 1
+    assert iterations <= options.acceptable_iterations + 5
+    assert done.residual_norm <= options.acceptable_rtol * done.force_scale + ctx.atol
+    assert done.relative_residual > options.rtol  # not converged to rtol: accepted, and it says so
+    assert 0 <= start.energy - point.energy <= options.etol * point.energy_scale  # the crawl gains nothing
+    # without the rule the same level runs out of iterations
+    ctx, start, load_factor = _crawling_level(case, NewtonOptions(rtol=1e-11, acceptable_iterations=0))
+    with pytest.raises(Failure, match="no convergence in 30 iterations"):
+        iteration.iterate(ctx, start, load_factor, 1, 30)
+
+
+def _crawling_level(case, options):
+    """(Newton context, the stored iterate as a point, its load factor), the tangent where it was."""
     with np.load(STATE) as saved:
         chi, u, load_factor = saved["chi"], saved["u"], float(saved["load_factor"])
     problem, _ = case("three_support_settlement", chi, material="weak")
-    session = Session(problem, NewtonOptions(rtol=1e-11), None, False, None, None, None, False)
+    session = Session(problem, options, None, False, None, None, None, False)
     ctx = session.ctx
     ctx.lin.tau, ctx.lin.mechanism = tangent.TAU_FIRST, True  # where the crawling level's Newton was
     start = ctx.model.point(u)
     assert np.allclose(start.u[problem.prescribed_dofs], load_factor * problem.prescribed_mm)
-    iteration.iterate(ctx, start, load_factor, 1, 10)
-    assert ctx.convergence.relative_residual < 1e-11
+    return ctx, start, load_factor

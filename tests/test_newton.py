@@ -4,6 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from deto_newton.analysis import describe_equilibrium
 from deto_newton.lattice import build_lattice
 from deto_newton.potentials import get_potential, potential_names
 from deto_newton.sensitivity import bond_penalty
@@ -332,6 +333,27 @@ def test_reasons_when_giving_up_are_explicit_and_never_nan(three_support_top):
         newton.solve(problem, tolerance=1e-3)
     with pytest.raises(ValueError, match="rtol = -1"):
         newton.solve(problem, rtol=-1.0)
+
+
+def test_an_unreachable_tolerance_is_accepted_at_round_off_and_says_so(three_support_top):
+    problem, _ = three_support_top(16, 6, "weak")
+    default = newton.solve(problem)
+    assert default.stats["accepted_solves"] == 0 and default.stats["criterion"] == "relative-residual"
+    below_round_off = dict(rtol=1e-20, atol=1e-30, fallback=None)
+    accepted = newton.solve(problem, **below_round_off)
+    assert accepted.converged and accepted.stats["criterion"] == "acceptable-residual"
+    assert accepted.stats["accepted_solves"] >= 1
+    assert accepted.stats["relative_residual"] <= 1e-8
+    assert np.isclose(accepted.energy, default.energy, rtol=1e-12)
+    assert np.isclose(accepted.reaction, default.reaction, rtol=1e-10)
+    assert "; accepted at relative residual" in describe_equilibrium(accepted)
+    assert "accepted" not in describe_equilibrium(default)
+    strict = newton.solve(problem, acceptable_iterations=0, **below_round_off)
+    assert not strict.converged and strict.stats["accepted_solves"] == 0
+    with pytest.raises(ValueError, match="acceptable_rtol = 0.0 must be a finite number > 0"):
+        newton.solve(problem, acceptable_rtol=0.0)
+    with pytest.raises(ValueError, match="acceptable_iterations = -1 must be an integer >= 0"):
+        newton.solve(problem, acceptable_iterations=-1)
 
 
 # --- hard cases: each converges, or gives up with one named reason; never NaN ---------------------

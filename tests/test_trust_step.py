@@ -24,11 +24,11 @@ from solvers.newton.stepping import Session, warm_point
 STATE = Path(__file__).parent / "data" / "main_job_step8_capped_level.npz"
 
 
-def _level(case, trust_steps=True):
+def _level(case, trust_steps=True, **options):
     with np.load(STATE) as saved:
         chi, u, load_factor = saved["chi"], saved["u"], float(saved["load_factor"])
     problem, _ = case("three_support_top", chi, material="weak")
-    session = Session(problem, NewtonOptions(trust_steps=trust_steps), None, False, None, None, None, True)
+    session = Session(problem, NewtonOptions(trust_steps=trust_steps, **options), None, False, None, None, None, True)
     return session.ctx, warm_point(problem, session.ctx.model, u, load_factor), load_factor
 
 
@@ -41,16 +41,22 @@ def test_a_level_whose_newton_steps_exceed_the_cap_converges_with_trust_steps(ca
 
 
 def test_clipped_the_same_level_crawls(case):
-    """The default (clipped steps) on the same level needs several times the iterations: 93 with
-    OpenBLAS's two threads, 155 with one (round-off decides how long the crawl lasts), against 16."""
-    ctx, start, load_factor = _level(case)
+    """Clipped steps (the default) on the same level, without the acceptable-residual rule, need
+    several times the iterations: 93 with OpenBLAS's two threads, 155 with one (round-off decides
+    how long the crawl lasts), against 16. With the rule (the default) the crawl is accepted once
+    it has stayed within acceptable_rtol for acceptable_iterations."""
+    ctx, start, load_factor = _level(case, acceptable_iterations=0)
     _, trusted = iteration.iterate(ctx, start, load_factor, 1, 400)
-    ctx, start, load_factor = _level(case, trust_steps=False)
+    ctx, start, load_factor = _level(case, trust_steps=False, acceptable_iterations=0)
     try:
         _, clipped = iteration.iterate(ctx, start, load_factor, 1, 400)
     except Failure:
         clipped = np.inf
     assert clipped >= 3 * trusted and ctx.lin.trust_factorisations == 0
+    ctx, start, load_factor = _level(case, trust_steps=False)
+    _, accepted = iteration.iterate(ctx, start, load_factor, 1, 400)
+    assert accepted < clipped and ctx.convergence.criterion == "acceptable-residual"
+    assert ctx.convergence.relative_residual <= ctx.options.acceptable_rtol
 
 
 def test_the_shifted_step_stays_within_the_cap_and_descends(case):

@@ -1,8 +1,9 @@
-"""The Newton iteration at one load factor: step, line search, convergence test, stall test."""
+"""The Newton iteration at one load factor: step, line search, convergence test, stall test,
+acceptance at the acceptable residual."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -27,6 +28,7 @@ class Counts:
     chord_steps: int = 0  # steps with the factor of an earlier iterate
     saddle_escapes: int = 0
     stability_checks: int = 0
+    accepted: int = 0  # solves ended at the acceptable residual (iteration.iterate), not at rtol
     increment_failures: dict = field(default_factory=dict)  # reason -> count of failed increments
 
     def failed(self, reason: str):
@@ -42,7 +44,8 @@ class Convergence:
     tolerance: float  # rtol·scale + atol, kN
     relative_residual: float
     energy_decrement: float  # energy the last step left to gain, kN·mm
-    criterion: str  # "relative-residual" or "absolute-residual": which term of the tolerance governs
+    criterion: str  # "relative-residual", "absolute-residual" (which term of the tolerance governs) or
+    # "acceptable-residual" (accepted at acceptable_rtol: iteration.iterate)
 
 
 @dataclass
@@ -82,7 +85,12 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
     (converged point, iterations) or Failure.
 
     Converged when max|r_f| ≤ rtol·scale + atol and the energy the last step left to gain,
-    ½ r·K⁻¹r·(1 − α)², is ≤ etol × the energy scale. After a step that cut the residual below
+    ½ r·K⁻¹r·(1 − α)², is ≤ etol × the energy scale. Accepted (criterion "acceptable-residual",
+    counted in ``counts.accepted``) when for ``acceptable_iterations`` iterations in a row
+    max|r_f| ≤ acceptable_rtol·scale + atol while Π dropped by at most etol × its scale: grey
+    material on the force plateau can leave a residual of ~1e-10 of the force scale that drives
+    a slide too flat for Newton's model, which then crawls at a constant residual (IPOPT's
+    "acceptable level" rule; benchmarks/README.md). After a step that cut the residual below
     ``reuse_below`` × its previous value the next reuses the factor (a chord step). A Newton
     step longer than the cap is clipped particle by particle; with ``trust_steps`` it is first
     re-solved on K + σI (:func:`_trust_step`).
@@ -93,6 +101,7 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
     history = []  # relative residual after each iteration, for the stall test
     energies = []  # ... and Π
     window = int(opts.stall_iterations)
+    acceptable_run = 0  # iterations in a row at or below the acceptable residual
     reuses, contraction, escapes = 0, np.inf, 0
     for iteration in range(budget + 1):
         rnorm, scale, tol = check_convergence(ctx, point, remaining or 0.0)
@@ -183,11 +192,28 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         contraction = record.relative_residual / previous if previous > 0 else np.inf
         history.append(record.relative_residual)
         energies.append(point.energy)
+        acceptable_run = acceptable_run + 1 if rnorm_new <= _acceptable_tolerance(ctx, scale_new) else 0
+        span = int(opts.acceptable_iterations)
+        if (span and acceptable_run >= span and len(energies) > span
+                and energies[-span - 1] - energies[-1] <= opts.etol * point.energy_scale):
+            check_convergence(ctx, point, remaining or 0.0)
+            ctx.convergence = replace(ctx.convergence, criterion="acceptable-residual")
+            counts.accepted += 1
+            ctx.monitor.note(f"load factor {lam:.4f}: accepted at relative residual "
+                             f"{ctx.convergence.relative_residual:.2e} after {iteration + 1} iterations")
+            return point, iteration + 1
         if (window and len(history) > window and min(history[-window:]) > 0.9 * history[-window - 1]
                 and energies[-window - 1] - energies[-1] < opts.stall_energy * point.energy_scale):
             raise Failure("stalled", f"in {window} iterations the residual did not drop 10 % nor the energy "
                                      f"{opts.stall_energy:g} of its scale")
     raise Failure("max-increment-iterations", f"no convergence in {budget} iterations")
+
+
+def _acceptable_tolerance(ctx: Context, scale: float) -> float:
+    """The residual (kN) at which a crawling solve is accepted: acceptable_rtol·scale + atol, never
+    below the tolerance in force (a looser ``ctx.rtol``)."""
+    rtol = ctx.options.rtol if ctx.rtol is None else ctx.rtol
+    return max(ctx.options.acceptable_rtol, rtol) * scale + ctx.atol
 
 
 TRUST_TRIES = 4  # shifted re-solves of one capped step

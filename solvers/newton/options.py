@@ -40,6 +40,9 @@ class NewtonOptions:
     level_rtol: float = 1e-10  # ... at the path's levels before the last (looser is cheaper, but moves branches)
     atol: float | None = None  # absolute residual floor, kN (None: solvers.newton.default_atol)
     etol: float = 1e-8  # energy the last step left to gain, relative to the energy scale
+    acceptable_rtol: float = 1e-9  # a solve this close (never tighter than rtol) for acceptable_iterations ...
+    # in a row, Π not dropping, ...
+    acceptable_iterations: int = 10  # ... is accepted (iteration.iterate; 0: never, rtol or fail)
     max_iterations: int = 500  # continuation: Newton iterations in total, over all increments
     warm_iterations: int = 60  # a warm start that has not converged in this many iterations restarts cold
     max_increment_iterations: int = 150  # Newton iterations per increment before it is cut
@@ -68,11 +71,11 @@ class NewtonOptions:
     fallback: str | None = "fire"  # on giving up: FIRE from the last converged state, then a Newton polish
 
     def __post_init__(self):
-        require_positive(self, "rtol", "etol", "min_increment", "max_increment", "initial_increment", "grow",
+        require_positive(self, "rtol", "etol", "acceptable_rtol", "min_increment", "max_increment", "initial_increment", "grow",
                          "armijo", "reuse_below", "expand_ratio", "max_expansion")
         require_count(self, "max_iterations", "warm_iterations", "max_increment_iterations", "easy_iterations",
                       "max_backtracks", "max_reuse")
-        require_count(self, "stall_iterations", "escape_saddles", minimum=0)
+        require_count(self, "stall_iterations", "escape_saddles", "acceptable_iterations", minimum=0)
         require_optional_positive(self, "atol", "max_step_mm")
         require_fraction(self, "initial_projection", "raise_projection_below", "stall_energy")
         require_bool(self, "adaptive_increments", "clip_particles", "trust_steps", "shift_cg")

@@ -114,6 +114,7 @@ class Session:
                  "increment_attempts": counts.increment_attempts, "increment_failures": counts.increment_failures,
                  "backtracks": counts.backtracks, "expansions": counts.expansions,
                  "chord_steps": counts.chord_steps, "saddle_escapes": counts.saddle_escapes,
+                 "accepted_solves": counts.accepted,
                  "stability_checks": counts.stability_checks,
                  "failed_factorisations": done["failed_factorisations"], "analyses": done["analyses"],
                  "final_tangent": lin.kind, "projected_steps": lin.projected_steps,
