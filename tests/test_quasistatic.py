@@ -201,6 +201,30 @@ def test_a_warm_path_whose_last_level_holds_solves_that_level_alone():
     assert last.stats["certificate_factorisations"] <= 2 < len(states) <= every.stats["certificate_factorisations"]
 
 
+def test_a_warm_last_level_that_fails_is_not_retried_warm():
+    """Where the last level's warm start fails, the whole warm path loads its last level from its
+    own states (the same warm start would fail again): the step equals the warm path whose last
+    row is unknown, bit for bit; with nothing below known it is the design's path from rest."""
+    scene = dn.load_case("three_support_top", material="weak_t", nelx=30, nely=12)
+    states = dn.analyze(scene, chi=0.3).stats["path_states"]
+    chi = 0.3 + 0.02 * np.sin(np.linspace(0.0, 3 * np.pi, scene.lattice.n_particles))
+    hostile = states.copy()
+    hostile[-1] += 0.3 * np.random.default_rng(1).standard_normal(states.shape[1])  # 0.3 mm off: fails
+    step = dn.analyze(scene, chi=chi, warm_path=hostile)
+    unknown = states.copy()
+    unknown[-1] = np.nan
+    whole = dn.analyze(scene, chi=chi, warm_path=unknown, warm_final_first=False)
+    assert step.stats["warm_levels"] == whole.stats["warm_levels"] == len(states) - 1
+    assert step.stats["levels_solved"] == len(states) and step.stable is True
+    assert np.array_equal(step.displacements, whole.displacements)
+    assert step.stats["increment_failures"]  # the last level's warm attempt did fail
+    only_last = np.full_like(states, np.nan)
+    only_last[-1] = hostile[-1]
+    alone = dn.analyze(scene, chi=chi, warm_path=only_last)
+    assert alone.stats["warm_start"] == "path, last level failed: from rest" and alone.stats["warm_levels"] == 0
+    assert np.array_equal(alone.displacements, dn.analyze(scene, chi=chi).displacements)
+
+
 def test_a_warm_last_level_that_is_unstable_takes_the_whole_path():
     """The weak column's warm path along its straight (unstable past λ ≈ 0.67) states: the last
     level converges straight and is not certified, so every level is solved, the snaps located,

@@ -15,7 +15,8 @@ differently it can converge into another stable state than the path from rest;
 after WARM_FAILURES levels in a row whose warm start failed, the rest loads from its own states.
 Since a warm level's answer does not depend on the levels below it, the last level is tried first
 (``warm_final_first``, :func:`_final_from_warm`): where it converges and is certified stable it is
-the answer, at the cost of one level instead of every level.
+the answer, at the cost of one level instead of every level. Where it fails, the whole path's
+last level loads from the path's own states (the same warm start would fail again).
 Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the last). A fall
 (after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
 (grey and void material on the force plateau: the projected model calls it flat and the line
@@ -82,11 +83,15 @@ def follow_path(session: Session, warm_path=None):
     warm_failures = 0  # consecutive levels whose warm start failed
     warm_levels = 0  # levels started from the warm path
     if warm is not None and opts.warm_final_first and not session.path:
-        final = _final_from_warm(session, levels, warm)
+        final, outcome = _final_from_warm(session, levels, warm)
         if final is not None:
             return final
+        if outcome == "failed":  # the same warm start would fail again at the whole path's last level
+            warm = warm.copy()
+            warm[-1] = np.nan
         if not np.isfinite(warm[:-1]).any():  # only the last level was known, and it did not hold: from rest
             warm = None
+            session.extras["warm_start"] = f"path, last level {outcome}: from rest"
     if session.path:
         session.path.start()
     for k, target in enumerate(levels):
@@ -115,7 +120,8 @@ def follow_path(session: Session, warm_path=None):
 
 
 def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
-    """The path's answer from the neighbour's state at the last level alone, or None.
+    """(the path's answer from the neighbour's state at the last level alone, None), or (None,
+    "failed" / "unstable") where that warm start did not converge / is not certified stable.
 
     A warm level starts from the neighbour's state at that level whatever the levels below it
     gave, so where the last level's warm start converges and is certified stable the full warm
@@ -135,18 +141,19 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
         if failure.reason == "callback":
             raise
         ctx.counts.failed(failure.reason)
-        return None
+        ctx.monitor.note(f"the last level's warm start failed ({failure.reason}): the whole path")
+        return None, "failed"
     certificate = session.certify_converged(point)
     if certificate.stable is not True:
         ctx.monitor.note("the last level's warm start is not certified stable: the whole warm path")
-        return None
+        return None, "unstable"
     ctx.counts.increments += 1
     session.extras["warm_start"] = "path, last level only"
     certificate = _with_eigenvalue(session, point, certificate)
     states = np.full_like(warm, np.nan)  # the levels below were not solved for this design
     states[-1] = point.u
     return session.finish(point.u, True, "converged", 1.0, certificate=certificate, protocol="path", events=[],
-                          warm_levels=1, levels_solved=1, path_states=states)
+                          warm_levels=1, levels_solved=1, path_states=states), None
 
 
 def _with_eigenvalue(session: Session, point: Point, certificate):
