@@ -9,7 +9,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "ev
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
-     .venv/bin/python benchmarks/bench_quasistatic.py shifts        # a mechanism's shift: partial against full projection, and shift_cg
+     .venv/bin/python benchmarks/bench_quasistatic.py shifts [--option NAME=VALUE]  # a mechanism's shift: partial against full projection, and shift_cg
      .venv/bin/python benchmarks/bench_quasistatic.py trust         # trust_steps: K + σI against clipped (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
      .venv/bin/python benchmarks/bench_quasistatic.py leash [--ratios 2 4 8]  # abort_off_branch: increments stopped once off the branch (~3 min per ratio)
@@ -21,6 +21,7 @@ analyses next) tables that design of the main job's scene instead, down to incre
 from __future__ import annotations
 
 import argparse
+import ast
 import time
 
 import numpy as np
@@ -178,11 +179,12 @@ def settings():
               f"L-BFGS {res.stats.get('lbfgs_iterations', 0):6d} it  {res.protocol}  {describe(res)}", flush=True)
 
 
-def shifts():
+def shifts(options: dict):
     """One cold path analysis with a mechanism's shift on partially projected tangents (the default,
     solvers.newton.tangent.SHIFT_TAUS), on the full projection only, and with CG on the unshifted
     tangent at every shifted factor (``shift_cg``; by default only after L-BFGS), on the table's
-    design, the uniform design and the slender column in void of tests/test_newton.py."""
+    design, the uniform design and the slender column in void of tests/test_newton.py; ``options``
+    (``--option``) go to every analysis."""
     from solvers.newton import tangent
 
     table, uniform, column = _cold_paths()
@@ -197,7 +199,7 @@ def shifts():
         for name, taus, cg in rules:
             tangent.SHIFT_TAUS = taus
             t0 = time.perf_counter()
-            res = analyse(shift_cg=cg)
+            res = analyse(shift_cg=cg, **options)
             print(f"{label:>34} {name:>18} {time.perf_counter() - t0:7.1f} {res.iterations:6d} "
                   f"{res.factorisations:6d} {res.stats.get('lbfgs_iterations', 0):9d}  {describe(res)}", flush=True)
     tangent.SHIFT_TAUS = default
@@ -349,7 +351,10 @@ def main():
     parser.add_argument("--steps", type=int, default=6, help="warm: OC steps of the main job")
     parser.add_argument("--ratios", type=float, nargs="+", default=[4.0],
                         help="leash: values of solvers.newton.quasistatic.LEASH_RATIO to run (default 4, the default)")
+    parser.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
+                        help="shifts: a Newton option for every analysis (the value is a Python literal)")
     args = parser.parse_args()
+    options = {k: ast.literal_eval(v) for k, v in (o.split("=", 1) for o in args.option)}
     if args.part == "protocols":
         protocols(args.rows)
     elif args.part == "increments":
@@ -357,7 +362,7 @@ def main():
     elif args.part == "settings":
         settings()
     elif args.part == "shifts":
-        shifts()
+        shifts(options)
     elif args.part == "trust":
         trust()
     elif args.part == "warm":
