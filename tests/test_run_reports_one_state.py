@@ -38,6 +38,8 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
     history = read_history_csv(out / "history.csv")
     assert [row["protocol"] for row in history] == ["path"] * 3
     assert all(row["stable"] in (True, "True") and float(row["load_factor"]) == 1.0 for row in history)
+    assert final["residual_criterion"] == "relative-residual" and final["relative_residual"] <= 1e-10
+    assert [int(row["accepted"]) for row in history] == [0] * 3 and "accepted at" not in last_line
 
 
 def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary(tmp_path, capsys):
@@ -74,3 +76,14 @@ def test_a_state_short_of_the_load_or_unconverged_says_so_in_its_description():
                                            f"load factor {short.stats['load_factor']:.4g} (max-steps)")
     full = analyze(scene, None, solver="newton", certify=False)  # lin, small strain: one LLᵀ proves it
     assert describe_equilibrium(full).startswith("linear, certified stable, 0 snap(s)")
+
+
+def test_a_state_accepted_at_the_acceptable_residual_says_so_everywhere(tmp_path, capsys):
+    """A tolerance below round-off (rtol 1e-20, no absolute floor) is never met: each solve ends at
+    Newton's acceptable residual, and the run says so in history.csv, summary.json and its last line."""
+    out, last_line = _run(tmp_path, capsys, "weak", 16, 6, 2, "solver.newton.rtol=1e-20",
+                          "solver.newton.atol=1e-30")
+    final = json.loads((out / "summary.json").read_text())["final"]
+    assert final["equilibrium_reason"] == "converged" and final["residual_criterion"] == "acceptable-residual"
+    assert final["relative_residual"] <= 1e-9 and "accepted at relative residual" in last_line
+    assert all(int(row["accepted"]) >= 1 for row in read_history_csv(out / "history.csv"))
