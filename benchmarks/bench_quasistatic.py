@@ -9,7 +9,8 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "ev
      .venv/bin/python benchmarks/bench_quasistatic.py rates [--solvers fire quickmin] [--slow] [--figure docs/rates.png]
                                                                    # FIRE / quick-min ramp rates (minutes)
      .venv/bin/python benchmarks/bench_quasistatic.py settings      # one path analysis: level_rtol, snap_iterations
-     .venv/bin/python benchmarks/bench_quasistatic.py shifts [--option NAME=VALUE]  # a mechanism's shift: partial against full projection, and shift_cg
+     .venv/bin/python benchmarks/bench_quasistatic.py shifts [--option NAME=VALUE]  # a mechanism's shift:
+                                                                   # partial against full projection, and shift_cg
      .venv/bin/python benchmarks/bench_quasistatic.py trust         # trust_steps: K + σI against clipped (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
      .venv/bin/python benchmarks/bench_quasistatic.py leash [--ratios 2 4 8]  # abort_off_branch: increments stopped once off the branch (~3 min per ratio)

@@ -71,8 +71,8 @@ class NewtonOptions:
     fallback: str | None = "fire"  # on giving up: FIRE from the last converged state, then a Newton polish
 
     def __post_init__(self):
-        require_positive(self, "rtol", "etol", "acceptable_rtol", "min_increment", "max_increment", "initial_increment", "grow",
-                         "armijo", "reuse_below", "expand_ratio", "max_expansion")
+        require_positive(self, "rtol", "etol", "acceptable_rtol", "min_increment", "max_increment",
+                         "initial_increment", "grow", "armijo", "reuse_below", "expand_ratio", "max_expansion")
         require_count(self, "max_iterations", "warm_iterations", "max_increment_iterations", "easy_iterations",
                       "max_backtracks", "max_reuse")
         require_count(self, "stall_iterations", "escape_saddles", "acceptable_iterations", minimum=0)
