@@ -30,8 +30,8 @@ backtracks, expansions, chord_steps, saddle_escapes, stability_checks, accepted_
 (increments, levels and falls ended at the acceptable residual, not at rtol: options
 acceptable_rtol, acceptable_iterations), failed_factorisations, analyses (symbolic),
 final_tangent ("true", "partial", "projected", "shifted": the tangent of the last
-factorisation), projected_steps (τ = 1), partial_steps (0 < τ < 1), shifted_steps, trust_factorisations (of K + σI for a step longer than the
-cap, option trust_steps), shift_cg_iterations (CG on the unshifted tangent where the
+factorisation), projected_steps (τ = 1), partial_steps (0 < τ < 1), shifted_steps,
+trust_factorisations (of K + σI for a step longer than the cap, option trust_steps), shift_cg_iterations (CG on the unshifted tangent where the
 factor was shifted: tangent.Linearisation.step), failed_true_tangents, last_failed_dof
 (particle and direction of the last failed factorisation), linear_solver, warm_start
 ("none", "used", "failed, restarted cold"; the path: "path", "path, last level only", "path, dropped
