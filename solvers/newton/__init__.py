@@ -31,11 +31,13 @@ backtracks, expansions, chord_steps, saddle_escapes, stability_checks, accepted_
 acceptable_rtol, acceptable_iterations), failed_factorisations, analyses (symbolic),
 final_tangent ("true", "partial", "projected", "shifted": the tangent of the last
 factorisation), projected_steps (τ = 1), partial_steps (0 < τ < 1), shifted_steps,
-trust_factorisations (of K + σI for a step longer than the cap, option trust_steps), shift_cg_iterations (CG on the unshifted tangent where the
-factor was shifted: tangent.Linearisation.step), failed_true_tangents, last_failed_dof
-(particle and direction of the last failed factorisation), linear_solver, warm_start
-("none", "used", "failed, restarted cold"; the path: "path", "path, last level only", "path, dropped
-after load factor …"), seconds_{assembly, evaluation, factorisation, solve}, criterion ("relative-residual",
+trust_factorisations (of K + σI for a step longer than the cap, option trust_steps),
+shift_cg_iterations (CG on the unshifted tangent where the factor was shifted:
+tangent.Linearisation.step), failed_true_tangents, last_failed_dof (particle and direction of
+the last failed factorisation), linear_solver, warm_start ("none", "used", "failed, restarted
+cold"; the path: "path", "path, last level only", "path, dropped after load factor …", "path,
+last level failed: from rest", "path, last level unstable: from rest"),
+seconds_{assembly, evaluation, factorisation, solve}, criterion ("relative-residual",
 "absolute-residual", "acceptable-residual", ...: what ended the last solve),
 residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback,
 certificate_factorisations and certificate_solves (the stability certificates' work, not in
