@@ -1,7 +1,7 @@
 """Replay the equilibrium analysis of the OC step after a checkpoint, with Newton's notes.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/replay_step.py CHECKPOINT CASE MATERIAL
-     [--option NAME=VALUE ...] [--iterations FIRST:LAST] [--report-from LAMBDA]
+     [--option NAME=VALUE ...] [--iterations FIRST:LAST] [--report-from LAMBDA] [--nelx N --nely N]
 
 CHECKPOINT is a ``checkpoint.npz`` written by ``deto run`` or ``bench_paper_runs.py`` (the
 design to analyse next and the last path's states, the warm path). Prints every Newton note
@@ -30,6 +30,8 @@ def main():
     parser.add_argument("checkpoint")
     parser.add_argument("case")
     parser.add_argument("material")
+    parser.add_argument("--nelx", type=int, help="the lattice size the run used, if not the case's")
+    parser.add_argument("--nely", type=int)
     parser.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
                         help="a Newton option (the value is a Python literal)")
     parser.add_argument("--iterations", default="0:0", metavar="FIRST:LAST",
@@ -39,7 +41,8 @@ def main():
     args = parser.parse_args()
     options = {k: ast.literal_eval(v) for k, v in (o.split("=", 1) for o in args.option)}
     first, last = (int(x) for x in args.iterations.split(":"))
-    scene = dn.load_case(args.case, material=args.material)
+    size = {k: v for k, v in (("nelx", args.nelx), ("nely", args.nely)) if v is not None}
+    scene = dn.load_case(args.case, material=args.material, **size)
     with np.load(args.checkpoint) as saved:
         step, chi = int(saved["step"]), saved["chi"].copy()
         warm = saved["path_states"].copy() if "path_states" in saved else None
