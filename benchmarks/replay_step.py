@@ -71,7 +71,8 @@ def main():
             seen["tangent_notes"] += 1
             return
         print(f"[{time.perf_counter() - started:7.1f} s, iteration {seen['iterations']:6d}] {line}")
-        failed_at = float(line.split("load factor ", 1)[1].split()[0]) if "failed (max-increment" in line else None
+        level_failed = "failed (max-increment" in line and "load factor " in line
+        failed_at = float(line.split("load factor ", 1)[1].split()[0]) if level_failed else None
         if failed_at is not None and failed_at >= args.report_from and not seen["reported"] \
                 and seen["point"] is not None:
             seen["reported"] = True
