@@ -21,6 +21,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import deto_newton as dn  # noqa: E402
+from _cases import lattice_size  # noqa: E402
 from bench_newton import one_factorisation_seconds  # noqa: E402
 from deto_newton.scene import equilibrium_problem  # noqa: E402
 
@@ -37,7 +38,7 @@ def main():
     parser.add_argument("--per-step", action="store_true", help="also print every step's row")
     args = parser.parse_args()
     options = {"protocol": args.protocol} if args.protocol else {}
-    sizes = {k: v for k, v in (("nelx", args.nelx), ("nely", args.nely)) if v}
+    sizes = lattice_size(args.nelx, args.nely)
     scene = dn.load_case(args.case, material=args.material, **sizes)
     t0 = time.perf_counter()
     opt = dn.optimize(scene, progress=False, max_steps=args.max_steps, warm_start=not args.no_warm_start, **options)

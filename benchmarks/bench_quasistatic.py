@@ -22,12 +22,12 @@ analyses next) tables that design of the main job's scene instead, down to incre
 from __future__ import annotations
 
 import argparse
-import ast
 import time
 
 import numpy as np
 
 import deto_newton as dn
+from _cases import solver_options
 
 INCREMENTS = (0.05, 0.025, 0.0125, 0.00625, 0.003125)
 CASE_INCREMENTS = (0.05, 0.025, 0.0125)
@@ -355,7 +355,7 @@ def main():
     parser.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
                         help="shifts: a Newton option for every analysis (the value is a Python literal)")
     args = parser.parse_args()
-    options = {k: ast.literal_eval(v) for k, v in (o.split("=", 1) for o in args.option)}
+    options = solver_options(args.option)
     if args.part == "protocols":
         protocols(args.rows)
     elif args.part == "increments":

@@ -12,7 +12,6 @@ particle's position): where a level crawls and what holds it back. The FIRE fall
 so a failure is Newton's own.
 """
 import argparse
-import ast
 import time
 
 import numpy as np
@@ -21,6 +20,7 @@ import deto_newton as dn
 import solvers.newton.iteration as iteration
 from deto_newton.analysis import analyze_problem
 from deto_newton.scene import equilibrium_problem
+from _cases import lattice_size, solver_options
 
 RESIDUAL_ROWS = 8
 
@@ -39,10 +39,9 @@ def main():
     parser.add_argument("--report-from", type=float, default=0.0, metavar="LAMBDA",
                         help="the residual report at the first level from this load factor on that runs out")
     args = parser.parse_args()
-    options = {k: ast.literal_eval(v) for k, v in (o.split("=", 1) for o in args.option)}
+    options = solver_options(args.option)
     first, last = (int(x) for x in args.iterations.split(":"))
-    size = {k: v for k, v in (("nelx", args.nelx), ("nely", args.nely)) if v is not None}
-    scene = dn.load_case(args.case, material=args.material, **size)
+    scene = dn.load_case(args.case, material=args.material, **lattice_size(args.nelx, args.nely))
     with np.load(args.checkpoint) as saved:
         step, chi = int(saved["step"]), saved["chi"].copy()
         warm = saved["path_states"].copy() if "path_states" in saved else None
