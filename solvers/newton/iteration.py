@@ -71,7 +71,7 @@ def check_convergence(ctx: Context, point: Point, decrement: float) -> tuple[flo
     r = model.residual(point)
     rnorm = float(np.max(np.abs(r[model.free])))
     scale = model.force_scale(point)
-    relative_part = (ctx.options.rtol if ctx.rtol is None else ctx.rtol) * scale
+    relative_part = _rtol(ctx) * scale
     tol = relative_part + ctx.atol
     ctx.convergence = Convergence(
         residual_norm=rnorm, force_scale=scale, tolerance=tol, energy_decrement=decrement,
@@ -101,7 +101,7 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
     history = []  # relative residual after each iteration, for the stall test
     energies = []  # ... and Π
     window = int(opts.stall_iterations)
-    acceptable_run = 0  # iterations in a row at or below the acceptable residual
+    span, acceptable_run = int(opts.acceptable_iterations), 0  # iterations in a row at the acceptable residual
     reuses, contraction, escapes = 0, np.inf, 0
     for iteration in range(budget + 1):
         rnorm, scale, tol = check_convergence(ctx, point, remaining or 0.0)
@@ -193,7 +193,6 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
         history.append(record.relative_residual)
         energies.append(point.energy)
         acceptable_run = acceptable_run + 1 if rnorm_new <= _acceptable_tolerance(ctx, scale_new) else 0
-        span = int(opts.acceptable_iterations)
         if (span and acceptable_run >= span and len(energies) > span
                 and energies[-span - 1] - energies[-1] <= opts.etol * point.energy_scale):
             check_convergence(ctx, point, remaining or 0.0)
@@ -209,11 +208,15 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
     raise Failure("max-increment-iterations", f"no convergence in {budget} iterations")
 
 
+def _rtol(ctx: Context) -> float:
+    """The residual tolerance in force, relative to the force scale (``ctx.rtol`` or options.rtol)."""
+    return ctx.options.rtol if ctx.rtol is None else ctx.rtol
+
+
 def _acceptable_tolerance(ctx: Context, scale: float) -> float:
     """The residual (kN) at which a crawling solve is accepted: acceptable_rtol·scale + atol, never
     below the tolerance in force (a looser ``ctx.rtol``)."""
-    rtol = ctx.options.rtol if ctx.rtol is None else ctx.rtol
-    return max(ctx.options.acceptable_rtol, rtol) * scale + ctx.atol
+    return max(ctx.options.acceptable_rtol, _rtol(ctx)) * scale + ctx.atol
 
 
 TRUST_TRIES = 4  # shifted re-solves of one capped step
