@@ -23,7 +23,7 @@ from .sensitivity import sensitivities
 from .thermo import thermo_columns
 
 
-MAX_RETREATS = 3  # an OC update whose design has no equilibrium (or whose U_tot fell) is redone with half the move, at most this often
+MAX_RETREATS = 3  # an OC update whose design has no equilibrium is redone with half the move, at most this often
 OSCILLATION_COSINE = -0.5  # an update at its move limit this opposed to the last one (cosine of the Δχ): oscillation
 MIN_ALPHA_FRACTION = 1 / 16  # the damping exponent is not halved below this fraction of optimization.alpha
 # optimization.adapt_move (MMA's asymptote rule, Svanberg 1987, applied to the move limits), from the
@@ -174,27 +174,6 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
             if checkpoint is not None:
                 save_checkpoint(checkpoint, state, fingerprint)
             continue
-        fall = _objective_fall(state.history, float(np.sum(result.bond_energies)), opt.max_drop)
-        previous_own = None
-        if fall and _warm_started(state.history[-1], warm_start, protocol, opt.warm_path):
-            # was the last step's state its design's own (the fall may be the step back onto it)?
-            own = analyze_problem(equilibrium_problem(scene, state.analysed_chi), scene, solver=spec.name,
-                                  workspace=workspace, **_step_options(solver_options))
-            previous_own = float(np.sum(own.bond_energies)) if own.converged else None
-            if previous_own is None or _objective_fall(state.history, previous_own, opt.max_drop):
-                reporter(f"step {state.step + 1}: U_tot fell {fall:.1%}, but the last step's state was not its "
-                         f"design's own path's (U_tot {previous_own if previous_own is not None else 'unknown'}): "
-                         "the design is kept")
-                fall = None
-        retreated = _retreat(state, target_volume, opt, time.perf_counter() - t0, drop=True) if fall else None
-        if retreated is not None:  # after MAX_RETREATS the design that fell is kept
-            state = retreated
-            last = state.history[-1]
-            reporter(f"step {last['step']}: the updated design's U_tot fell {fall:.1%} below this step's; "
-                     f"update redone with move {last['move']:g}")
-            if checkpoint is not None:
-                save_checkpoint(checkpoint, state, fingerprint)
-            continue
         unit_energies = problem.potential.energy(result.elongations)
         s = sensitivities(state.chi, lattice.bonds, unit_energies, opt.p)
         s_hat = design_filter(state.chi, s) if design_filter is not None else s
@@ -218,8 +197,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         undamped = _undamped_change(state.chi, s_hat, target_volume, opt, limits, alpha, change)
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
         held = _held(new_chi - state.chi, state, limits, opt.move)
-        record.update(move=move, alpha=alpha, retreats=0, drops=0, previous_own_objective=previous_own,
-                      oscillating=oscillating, undamped_change=undamped,
+        record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped,
                       averaged=averaged,
                       narrowed=0 if move_scale is None else int(np.count_nonzero(move_scale < 1.0)),
                       held=held, min_move=float(np.min(limits)))
@@ -282,7 +260,7 @@ def _objective_settled(history: list[dict], rtol: float) -> bool:
     window = history[-OBJECTIVE_WINDOW:]
     if rtol <= 0 or len(window) < OBJECTIVE_WINDOW or not all(r.get("narrowed") for r in window):
         return False
-    if any(r.get("retreats", 0) - r.get("drops", 0) for r in window) or len({r.get("snaps") for r in window}) > 1:
+    if any(r.get("retreats") for r in window) or len({r.get("snaps") for r in window}) > 1:
         return False
     objectives = np.array([r["objective"] for r in window])
     return float(np.ptp(objectives)) <= rtol * abs(float(np.mean(objectives)))
@@ -376,22 +354,18 @@ def _reverses(change: np.ndarray, state: OptimizationState, move: float | np.nda
     return norms > 0 and float(np.dot(change, previous)) / norms < OSCILLATION_COSINE
 
 
-def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds: float,
-             drop: bool = False) -> OptimizationState | None:
+def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds: float) -> OptimizationState | None:
     """The last OC update redone with half its move limit (and the damping exponent α it used),
     from the last analysed design and its sensitivities, because the design it produced has no
-    equilibrium (or, ``drop``, its U_tot fell: :func:`_objective_fall`; counted in ``drops`` too);
-    None when that is not possible (the first design, no sensitivities kept, or MAX_RETREATS
-    retreats already). The rejected analysis's ``failed_seconds`` count in that step's
-    ``seconds``; ``undamped_change`` is the full-α update's at the halved limit."""
+    equilibrium; None when that is not possible (the first design, no sensitivities kept, or
+    MAX_RETREATS retreats already). The failed analysis's ``failed_seconds`` count in that
+    step's ``seconds``; ``undamped_change`` is the full-α update's at the halved limit."""
     if not state.history or state.analysed_chi is None or state.s_hat is None:
         return None
     last = state.history[-1]
     if int(last.get("retreats", 0)) >= MAX_RETREATS:
         return None
     move = 0.5 * float(last.get("move", opt.move))
-    if drop and move < opt.tol:  # no smaller than a change the χ test calls converged (_objective_fall)
-        return None
     alpha = float(last.get("alpha", opt.alpha))
     limits = move if state.move_scale is None else move * state.move_scale
     chi, _ = oc_update(state.analysed_chi, state.s_hat, target_volume, alpha=alpha, move=limits, chi_min=opt.chi_min)
@@ -399,43 +373,8 @@ def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds
     undamped = _undamped_change(state.analysed_chi, state.s_hat, target_volume, opt, limits, alpha, change)
     amended = {**last, "max_change": change, "move": move, "undamped_change": undamped,
                "min_move": float(np.min(limits)),
-               "retreats": int(last.get("retreats", 0)) + 1, "drops": int(last.get("drops", 0)) + drop,
-               "seconds": float(last["seconds"]) + failed_seconds}
+               "retreats": int(last.get("retreats", 0)) + 1, "seconds": float(last["seconds"]) + failed_seconds}
     return replace(state, chi=chi, history=state.history[:-1] + [amended])
-
-
-def _objective_fall(history: list[dict], objective: float, max_drop: float) -> float | None:
-    """How far (relative) the U_tot ``objective`` of the design just analysed fell below the last
-    step's, where that is more than ``max_drop`` (optimization.max_drop; 0: never); None otherwise.
-
-    Under imposed displacements the OC update raises U_tot while the equilibrium moves smoothly
-    with the design; a design past the point where the structure snaps into a softer state
-    loses much of it at once, and its sensitivities then point back across that point: the run
-    climbs and falls in a sawtooth at the move limit (doubly_fixed_beam weak_t: U_tot rising by
-    ~0.1 kN·mm a step for 5–7 steps, then falling by 15–25 %, to step 200). Redoing such an update
-    with half the move (:func:`_retreat`) is the trust-region answer: the design approaches that
-    point instead of jumping across it. Where the last step was warm-started (:func:`_warm_started`)
-    the loop first loads its design from rest: a warm state can sit on another branch than the
-    design's own path (three_support_settlement weak_c, step 6: 0.468 against 0.063 kN·mm), and a
-    fall back onto the own path is no reason to redo the update (that would keep the run on the
-    other branch). The halved move stays at least ``optimization.tol``: below it a change is
-    convergence by the χ test, and where the path passes a bifurcation the state it ends in can
-    flip with design changes at round-off (three_support_settlement weak_t 24 × 8 from rest, in
-    an earlier form of this rule that halved on: U_tot 0.012574 and 0.012307 kN·mm for designs
-    1e-17 apart, and the move limit collapsed to 1e-17)."""
-    if max_drop <= 0 or not history:
-        return None
-    last = float(history[-1]["objective"])
-    fall = (last - objective) / abs(last) if last else 0.0
-    return fall if fall > max_drop else None
-
-
-def _warm_started(record: dict, enabled: bool, protocol: str, warm_path: bool) -> bool:
-    """Did the step of ``record`` start from the previous design's state (a continuation, or the
-    path's last level alone), so that its state need not be its design's own path's?"""
-    if not enabled:
-        return False
-    return protocol == "continuation" or (protocol == "path" and warm_path and record.get("levels") == 1)
 
 
 def _warm(state: OptimizationState, enabled: bool, protocol: str, warm_path: bool) -> dict:

@@ -20,9 +20,7 @@ TOML schema (every key but the marked ones has a default)::
                     shrink where χ turns back),
                     objective_tol = 1e-3 (once the limits adapted: also converged when U_tot stays
                     within this relative band over 10 steps; 0: off), average_sensitivities = true
-                    (once the design oscillates, each update's sensitivities averaged with the last),
-                    max_drop = 0.01 (an update whose design's U_tot falls by more than this fraction
-                    is redone with half the move, at most 3 times; 0: off)
+                    (once the design oscillates, each update's sensitivities averaged with the last)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
@@ -96,7 +94,7 @@ SHORTCUTS = {  # load_case / with_overrides keyword -> dotted TOML key
     "diameter": "lattice.diameter_mm", "diameter_mm": "lattice.diameter_mm",
     **{k: f"optimization.{k}" for k in ("f", "p", "chi_min", "move", "tol", "max_steps", "r_min", "beta",
                                         "alpha", "filter", "warm_path", "adapt_move", "objective_tol",
-                                        "average_sensitivities", "max_drop")},
+                                        "average_sensitivities")},
     "geometric_nonlinearity": "physics.geometric_nonlinearity", "grounding": "physics.grounding",
     "mass_mg": "physics.mass_mg",
     "solver": "solver.name", "name": "name", "description": "description",
@@ -139,10 +137,6 @@ class OptimizationSettings:
     # from the first oscillating update on, each update uses the mean of its filtered sensitivities
     # and the last update's (BESO's history averaging, Huang & Xie 2007; optimize.py)
     average_sensitivities: bool = True
-    # an update whose design's U_tot falls by more than this fraction below the last step's (it
-    # snapped into a softer state) is redone with half the move, at most MAX_RETREATS times in a
-    # row, and then kept (optimize._objective_fall); 0 turns it off
-    max_drop: float = 0.01
 
 
 @dataclass(frozen=True)

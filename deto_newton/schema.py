@@ -61,7 +61,6 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "adapt_move": _Key("bool", True),
         "average_sensitivities": _Key("bool", True),
         "objective_tol": _Key("float", 1e-3, valid=lambda v: 0 <= v < 1, reason="is outside [0, 1)"),
-        "max_drop": _Key("float", 0.01, valid=lambda v: 0 <= v < 1, reason="is outside [0, 1)"),
         "initial_chi": _Key("float", None),  # checked against chi_min below
     },
     "physics": {
