@@ -228,7 +228,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         converged=converged, reason=reason,
         seconds=time.perf_counter() - started,
         stats={"steps": state.step, "protocol": protocol,
-               "warm_path": bool(warm_start and protocol == "path" and opt.warm_path)},
+               # a linear scene's steps are one linear solve each (history protocol "linear"): nothing warm
+               "warm_path": bool(warm_start and protocol == "path" and opt.warm_path
+                                 and any(str(r.get("protocol", "")).startswith("path") for r in state.history))},
     )
 
 

@@ -87,3 +87,14 @@ def test_a_state_accepted_at_the_acceptable_residual_says_so_everywhere(tmp_path
     assert final["equilibrium_reason"] == "converged" and final["residual_criterion"] == "acceptable-residual"
     assert final["relative_residual"] <= 1e-9 and "accepted at relative residual" in last_line
     assert all(int(row["accepted"]) >= 1 for row in read_history_csv(out / "history.csv"))
+
+
+def test_a_linear_run_does_not_say_its_steps_were_warm(tmp_path, capsys):
+    """The cantilever's lin steps are one linear solve each: no path, nothing warm-started."""
+    out = tmp_path / "run"
+    assert main(["run", "cantilever", "--set", "lattice.nelx=20", "--set", "lattice.nely=7", "--max-steps", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    assert "warm-started" not in last_line and "linear" in last_line
+    assert json.loads((out / "summary.json").read_text())["steps_warm_path"] is False
+    assert [row["protocol"] for row in read_history_csv(out / "history.csv")] == ["linear"] * 2
