@@ -22,9 +22,10 @@ class OptimizationState:
     analysed_chi: np.ndarray | None = None  # the last analysed design ...
     s_hat: np.ndarray | None = None  # ... and its filtered sensitivities: where a retreat updates from
     move_scale: np.ndarray | None = None  # (N,) each particle's move limit in the last update, / the step's
+    kept: np.ndarray | None = None  # (N,) the last update per particle: +1 kept its direction, -1 turned back, 0 either zero
 
 
-OPTIONAL_ARRAYS = ("path_states", "analysed_chi", "s_hat", "move_scale")  # saved when set, None when absent from the file
+OPTIONAL_ARRAYS = ("path_states", "analysed_chi", "s_hat", "move_scale", "kept")  # saved when set, None when absent from the file
 
 
 def save_checkpoint(path: Path, state: OptimizationState, fingerprint: str) -> None:

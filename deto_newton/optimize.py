@@ -28,8 +28,8 @@ OSCILLATION_COSINE = -0.5  # an update at its move limit this opposed to the las
 MIN_ALPHA_FRACTION = 1 / 16  # the damping exponent is not halved below this fraction of optimization.alpha
 # optimization.adapt_move (MMA's asymptote rule, Svanberg 1987, applied to the move limits), from the
 # first oscillating update on: a particle whose update turns back against its last change has its
-# move limit multiplied by MOVE_SHRINK, one that keeps its direction by MOVE_GROW, within
-# [MIN_MOVE_SCALE, 1] x optimization.move
+# move limit multiplied by MOVE_SHRINK, one that keeps its direction for the second update in a row
+# by MOVE_GROW, within [MIN_MOVE_SCALE, 1] x optimization.move
 MOVE_SHRINK, MOVE_GROW, MIN_MOVE_SCALE = 0.7, 1.2, 0.01
 OBJECTIVE_WINDOW = 10  # optimization.objective_tol: the steps over which U_tot must stay within the band
 
@@ -204,7 +204,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
                                   history=state.history + [record],
                                   path_states=result.stats.get("path_states") if opt.warm_path else None,
-                                  analysed_chi=analysed_chi, s_hat=s_hat, move_scale=move_scale)
+                                  analysed_chi=analysed_chi, s_hat=s_hat, move_scale=move_scale,
+                                  kept=_direction_kept(new_chi - state.chi, state) if state.analysed_chi is not None else None)
         if checkpoint is not None:
             save_checkpoint(checkpoint, state, fingerprint)
         reporter(record)
@@ -296,19 +297,28 @@ def _adapted_move_scale(state: OptimizationState, trial_change: np.ndarray) -> n
     """Each particle's move limit for this update, as a fraction of the step's move limit: the
     last update's fraction (1 when there was none) × MOVE_SHRINK where the trial update
     ``trial_change`` points back against the last change of χ, × MOVE_GROW where it keeps its
-    direction, unchanged where either is zero; within [MIN_MOVE_SCALE, 1]. None on the first
-    update (no last change).
+    direction and the last update kept its own too (``state.kept``; none known: kept), unchanged
+    otherwise; within [MIN_MOVE_SCALE, 1]. None on the first update (no last change).
 
     The rule is MMA's for its asymptotes (Svanberg 1987). Halving α alone (:func:`_reverses`) leaves
     small weak_c cases of the paper moving at the limit to max_steps (README): their objective
     jumps where a design change makes the structure snap into another state, and the sensitivities
     with it, so the update keeps turning back; a limit that shrinks geometrically each time it does
-    damps such a cycle, and one that grows back frees a particle that keeps its direction."""
+    damps such a cycle, and one that grows back frees a particle that keeps its direction.
+
+    Growing only on the second update in a row that keeps its direction damps longer cycles too.
+    doubly_fixed_beam weak's grey particles turn back every third update or so (χ 0.51 → 0.61 →
+    0.71 → 0.65 → 0.56 → 0.46 → ...); growing at every kept update, their limit changed by
+    0.7 × 1.2² ≈ 1.008 a half-cycle and the run moved at the full limit to max_steps 200 (U_tot
+    1.496 kN·mm); growing on the second kept update it changes by 0.7 × 1.2 = 0.84 and the run
+    settles (benchmarks/README.md, "Move limits grow on the second update in a row")."""
     if state.analysed_chi is None:
         return None
     scale = np.ones_like(trial_change) if state.move_scale is None else state.move_scale
     turn = _direction_kept(trial_change, state)
-    scale = np.where(turn < 0, MOVE_SHRINK * scale, np.where(turn > 0, MOVE_GROW * scale, scale))
+    kept_before = np.ones_like(trial_change) if state.kept is None else state.kept
+    grow = (turn > 0) & (kept_before > 0)
+    scale = np.where(turn < 0, MOVE_SHRINK * scale, np.where(grow, MOVE_GROW * scale, scale))
     return np.clip(scale, MIN_MOVE_SCALE, 1.0)
 
 

@@ -129,7 +129,8 @@ class OptimizationSettings:
     warm_path: bool = True
     # from the first oscillating update on, each particle's move limit shrinks (x MOVE_SHRINK) where
     # its update turns back against its last one and grows back (x MOVE_GROW, up to move) where it
-    # keeps its direction (optimize.py); a run that never oscillates is plain OC either way
+    # keeps its direction for the second update in a row (optimize.py); a run that never
+    # oscillates is plain OC either way
     adapt_move: bool = True
     # a run whose move limits adapted has converged when U_tot stays within this relative band over
     # OBJECTIVE_WINDOW steps (a flat valley: optimize.py); 0 turns it off

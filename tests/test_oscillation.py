@@ -208,3 +208,33 @@ def test_averaged_sensitivities_settle_a_weak_t_run_across_its_snaps():
     plain = dn.optimize(scene.with_overrides(average_sensitivities=False), progress=False, max_steps=100)
     assert plain.reason != "converged" or len(plain.history) > len(averaged.history)
     assert averaged.equilibrium.energy > 0.999 * plain.equilibrium.energy
+
+
+def test_a_limit_grows_back_only_on_the_second_update_in_a_row_that_keeps_its_direction():
+    """The first update after a turn keeps the limit, the second grows it: a particle that turns
+    back every third update (doubly_fixed_beam weak's grey particles) has its limit shrink by
+    MOVE_SHRINK × MOVE_GROW (0.84) a half-cycle, where growing at every kept update gave
+    MOVE_SHRINK × MOVE_GROW² ≈ 1.008 (no damping)."""
+    from deto_newton.optimize import MOVE_GROW, MOVE_SHRINK, _adapted_move_scale, _direction_kept
+
+    chi = np.full(3, 0.5)
+    last = np.array([0.1, 0.1, -0.1])
+    state = OptimizationState(step=3, chi=chi, displacements=None, history=[], analysed_chi=chi - last,
+                              move_scale=np.full(3, 0.5), kept=np.array([-1.0, 1.0, 0.0]))
+    trial = np.array([0.05, 0.05, -0.05])  # every particle keeps its direction
+    assert np.allclose(_adapted_move_scale(state, trial), [0.5, 0.5 * MOVE_GROW, 0.5])
+
+    def followed(remember_turns: bool) -> float:
+        """The limit of a particle cycling with half-period 3 (+ + + − − − ...) after six cycles."""
+        design, previous, scale, kept = 0.5, 0.49, None, None
+        for sign in np.tile([1.0, 1.0, 1.0, -1.0, -1.0, -1.0], 6):
+            step = OptimizationState(step=1, chi=np.array([design]), displacements=None, history=[],
+                                     analysed_chi=np.array([previous]), move_scale=scale,
+                                     kept=kept if remember_turns else None)
+            scale = _adapted_move_scale(step, np.array([0.01 * sign]))
+            kept = _direction_kept(np.array([0.01 * sign]), step)
+            previous, design = design, design + 0.01 * sign
+        return float(scale[0])
+
+    assert followed(True) == pytest.approx((MOVE_SHRINK * MOVE_GROW) ** 11, rel=1e-12)  # 11 turns, damped
+    assert followed(False) > 0.95  # growing at every kept update: ×1.008 a half-cycle, back at the full limit
