@@ -201,11 +201,11 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
                       averaged=averaged,
                       narrowed=0 if move_scale is None else int(np.count_nonzero(move_scale < 1.0)),
                       held=held, min_move=float(np.min(limits)))
+        kept = None if state.analysed_chi is None else _direction_kept(new_chi - state.chi, state)
         state = OptimizationState(step=state.step + 1, chi=new_chi, displacements=result.displacements.ravel().copy(),
                                   history=state.history + [record],
                                   path_states=result.stats.get("path_states") if opt.warm_path else None,
-                                  analysed_chi=analysed_chi, s_hat=s_hat, move_scale=move_scale,
-                                  kept=_direction_kept(new_chi - state.chi, state) if state.analysed_chi is not None else None)
+                                  analysed_chi=analysed_chi, s_hat=s_hat, move_scale=move_scale, kept=kept)
         if checkpoint is not None:
             save_checkpoint(checkpoint, state, fingerprint)
         reporter(record)
