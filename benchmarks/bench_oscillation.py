@@ -3,7 +3,7 @@ the paper's weak_c cases and the cantilevers, run to ``--max-steps``: how each e
 last max changes and U values, and how many steps the oscillation damping acted on.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_oscillation.py [--max-steps 200] [--fixed-moves]
-     [--chi-test-only]
+     [--chi-test-only] [--scenes cycling|paper-small] [--set NAME=VALUE ...]
 ``--fixed-moves`` sets optimization.adapt_move = false (α damping alone); ``--chi-test-only`` sets
 optimization.objective_tol = 0 (no "objective-settled" stop: the χ test alone). Plain OC for comparison:
 the same with the optimiser of commit 0b37570 (`git checkout 0b37570 -- deto_newton/optimize.py`,
