@@ -386,7 +386,7 @@ def _retreat(state: OptimizationState, target_volume: float, opt, failed_seconds
     amended = {**last, "max_change": change, "move": move, "undamped_change": undamped,
                "min_move": float(np.min(limits)),
                "retreats": int(last.get("retreats", 0)) + 1, "seconds": float(last["seconds"]) + failed_seconds}
-    return replace(state, chi=chi, history=state.history[:-1] + [amended])
+    return replace(state, chi=chi, history=state.history[:-1] + [amended])  # kept: as the update at its full move
 
 
 def _warm(state: OptimizationState, enabled: bool, protocol: str, warm_path: bool) -> dict:
