@@ -195,8 +195,9 @@ def test_averaged_sensitivities_settle_a_weak_t_run_across_its_snaps():
     """three_support_settlement weak_t 24 × 8, every design from rest: its limits adapt from step 4
     on while designs snap differently from step to step. With the update's sensitivities averaged
     with the last update's (Huang & Xie 2007) it converges by the χ test (38 steps, U 0.0628768
-    kN·mm when this was written); without, the χ test never ends it (objective-settled at step 62,
-    U 0.0628728)."""
+    kN·mm when this was written; 57 steps, U 0.0628757, with 9ccbf10's move limits); without, the
+    χ test never ends it (objective-settled at step 62, U 0.0628728; since 9ccbf10 still moving
+    0.03–0.05 at step 100)."""
     scene = dn.load_case("three_support_settlement", material="weak_t", nelx=24, nely=8, warm_path=False)
     averaged = dn.optimize(scene, progress=False, max_steps=100)
     assert averaged.reason == "converged", averaged.reason
