@@ -3,7 +3,8 @@ command-line pieces the scripts share to select them.
 
 ``three_support_top_problem(nelx, nely, material, chi)`` is DESIGN.md case 1 at any size: the
 case file writes its regions relative to the domain; the imposed displacement stays −0.4 mm.
-``lattice_size`` and ``solver_options`` read ``--nelx/--nely`` and ``--option NAME=VALUE``.
+``lattice_size`` reads ``--nelx/--nely``; ``literal_assignments`` reads repeated ``NAME=VALUE``
+arguments (Newton options for ``--option``, scene overrides for ``--set``).
 """
 from __future__ import annotations
 
@@ -26,6 +27,6 @@ def lattice_size(nelx: int | None, nely: int | None) -> dict:
     return {k: v for k, v in (("nelx", nelx), ("nely", nely)) if v is not None}
 
 
-def solver_options(pairs: list[str]) -> dict:
-    """``--option NAME=VALUE`` arguments as Newton options (each value a Python literal)."""
+def literal_assignments(pairs: list[str]) -> dict:
+    """``NAME=VALUE`` arguments as {NAME: VALUE}, each value a Python literal."""
     return {k: ast.literal_eval(v) for k, v in (pair.split("=", 1) for pair in pairs)}

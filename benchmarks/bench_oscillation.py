@@ -17,7 +17,7 @@ import argparse
 import time
 
 import deto_newton as dn
-from _cases import solver_options
+from _cases import literal_assignments
 
 SCENES = {
     "cycling": (("three_support_settlement", "weak_c", 30, 10), ("doubly_fixed_beam", "weak_c", 30, 11),
@@ -38,7 +38,7 @@ def main():
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="a scene override for every run (a Python literal), repeatable")
     args = parser.parse_args()
-    overrides = solver_options(args.set)
+    overrides = literal_assignments(args.set)
     for case, material, nelx, nely in SCENES[args.scenes]:
         chi_test_only = {"objective_tol": 0.0} if args.chi_test_only else {}
         scene = dn.load_case(case, material=material, nelx=nelx, nely=nely, adapt_move=not args.fixed_moves,

@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 import deto_newton as dn
-from _cases import solver_options
+from _cases import literal_assignments
 
 INCREMENTS = (0.05, 0.025, 0.0125, 0.00625, 0.003125)
 CASE_INCREMENTS = (0.05, 0.025, 0.0125)
@@ -355,7 +355,7 @@ def main():
     parser.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
                         help="shifts: a Newton option for every analysis (the value is a Python literal)")
     args = parser.parse_args()
-    options = solver_options(args.option)
+    options = literal_assignments(args.option)
     if args.part == "protocols":
         protocols(args.rows)
     elif args.part == "increments":

@@ -20,7 +20,7 @@ import deto_newton as dn
 import solvers.newton.iteration as iteration
 from deto_newton.analysis import analyze_problem
 from deto_newton.scene import equilibrium_problem
-from _cases import lattice_size, solver_options
+from _cases import lattice_size, literal_assignments
 
 RESIDUAL_ROWS = 8
 
@@ -39,7 +39,7 @@ def main():
     parser.add_argument("--report-from", type=float, default=0.0, metavar="LAMBDA",
                         help="the residual report at the first level from this load factor on that runs out")
     args = parser.parse_args()
-    options = solver_options(args.option)
+    options = literal_assignments(args.option)
     first, last = (int(x) for x in args.iterations.split(":"))
     scene = dn.load_case(args.case, material=args.material, **lattice_size(args.nelx, args.nely))
     with np.load(args.checkpoint) as saved:
