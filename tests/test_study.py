@@ -88,13 +88,14 @@ def test_optimisation_level_and_scaling_rows(accuracy):
 
 def test_scaling_stops_a_solver_whose_next_size_is_predicted_over_the_budget():
     """FIRE's first analysis (thousands of steps) predicts more than 0.05 s at the next size: it stops
-    after one size, saying why; Newton (linear, small strain: one factorisation, milliseconds) goes on."""
+    after one size, saying why; Newton (linear, small strain: one factorisation, milliseconds), with a
+    budget of 30 s that no machine's wall time nears, goes on."""
     from deto_newton.study.plans import FIRE_TABLE2, NEWTON_DEFAULT
     from deto_newton.study.scaling import scaling_runs
 
     scene = dn.load_case("cantilever")
     rows, skipped = scaling_runs(scene, ((12, 4), (18, 6)),
-                                 ((NEWTON_DEFAULT, 0.05), (FIRE_TABLE2, 0.05)), log=io.StringIO())
+                                 ((NEWTON_DEFAULT, 30.0), (FIRE_TABLE2, 0.05)), log=io.StringIO())
     assert [(r["solver"], r["n_particles"]) for r in rows] == [("newton", 46), ("fire", 46), ("newton", 105)]
     assert skipped == [f"fire etol=1e-08 rate=0.0001: stopped before N = 105 ({rows[1]['seconds']:.0f} s at "
                        f"N = 46 predicts more than its budget, 0.05 s)"]
