@@ -1,14 +1,15 @@
-"""A load level where Newton crawls (issue 10, open): three_support_settlement weak at OC step 15.
+"""A load level where Newton crawls (issue 10): three_support_settlement weak at OC step 15.
 
 The stored state is the last iterate of the level λ = 0.475 (``benchmarks/replay_step.py``): a
 grey chain on the bottom edge (χ 0.13–0.21), bonded to the rest only through void particles, at
 a relative residual of 1.1e-10 against the level's 1e-10, every iteration a shifted one, void
 particles drifting by r/shift (1.3e-4 mm) each iteration. Holding the converged soft DOFs
-converges it in one step (tried at commit 4746bf3 and reverted: benchmarks/README.md); today
-Newton gains 0.5 % a step. The first test (acceptance off) fails until a level like this
-converges quickly; when it passes, remove the xfail. By default such a level is accepted at the
-acceptable residual (``acceptable_rtol``, ``acceptable_iterations``: solvers.newton.iteration), which
-the second test checks.
+converges it in one step (tried at commit 4746bf3 and reverted: benchmarks/README.md); by
+default Newton gains 0.5 % a step, and such a level is accepted at the acceptable residual
+(``acceptable_rtol``, ``acceptable_iterations``: solvers.newton.iteration), which the second test
+checks. With the option ``nudge_true_tangent`` (the true tangent shifted by 1e-10 of its largest
+diagonal entry instead of projected: solvers.newton.tangent) the level converges in a few
+iterations, which the first test checks.
 """
 from pathlib import Path
 
@@ -23,11 +24,13 @@ from solvers.newton.stepping import Session
 STATE = Path(__file__).parent / "data" / "settlement_weak_crawling_level.npz"
 
 
-@pytest.mark.xfail(strict=True, raises=Failure, reason="issue 10: Newton crawls at grey islands on void bonds")
-def test_a_crawling_level_converges_in_a_few_iterations(case):
-    ctx, start, load_factor = _crawling_level(case, NewtonOptions(rtol=1e-11, acceptable_iterations=0))
-    iteration.iterate(ctx, start, load_factor, 1, 10)
+def test_a_nudged_true_tangent_converges_the_crawling_level_in_a_few_iterations(case):
+    options = NewtonOptions(rtol=1e-11, acceptable_iterations=0, nudge_true_tangent=True)
+    ctx, start, load_factor = _crawling_level(case, options)
+    point, iterations = iteration.iterate(ctx, start, load_factor, 1, 10)
     assert ctx.convergence.relative_residual < 1e-11
+    assert ctx.lin.modified_steps == 0 and ctx.lin.tau_used == 0.0 and iterations <= 3  # no projection: the true tangent's curvature
+    assert 0 <= start.energy - point.energy <= options.etol * point.energy_scale  # the same state, converged
 
 
 def test_a_crawling_level_is_accepted_at_the_acceptable_residual(case):

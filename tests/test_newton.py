@@ -433,6 +433,22 @@ def test_slender_column_in_void_ends_in_one_state_at_every_increment(increment, 
     assert finer.reaction == pytest.approx(default.reaction, rel=1e-9)
 
 
+def test_a_nudged_true_tangent_reaches_the_same_column_state_in_fewer_iterations(three_support_top):
+    """The option nudge_true_tangent (solvers.newton.tangent._factor_nudged) on the buckling column:
+    the same two events and end state as the projection ladder's at increment 0.0125, in about half
+    the iterations. (At the default increment 0.025 it misses the column's small second fold and
+    ends 9e-9 higher in U: one reason the option is off by default.)"""
+    island, _ = island_problem(three_support_top, 1.0, 0.0)
+    ladder = newton.solve(island, fallback=None, path_increment=0.0125)
+    nudged = newton.solve(island, fallback=None, path_increment=0.0125, nudge_true_tangent=True)
+    assert ladder.converged and nudged.converged and nudged.stable is True
+    assert len(nudged.events) == len(ladder.events) == 2
+    assert nudged.energy == pytest.approx(ladder.energy, rel=1e-9)
+    assert nudged.reaction == pytest.approx(ladder.reaction, rel=1e-9)
+    assert nudged.stats["nudged_steps"] > 0 and ladder.stats["nudged_steps"] == 0
+    assert nudged.iterations < 0.7 * ladder.iterations
+
+
 def test_a_mechanism_is_shifted_at_a_partial_projection(three_support_top, monkeypatch):
     """Void particles on the plateau leave even the fully projected tangent singular: it is
     shifted. Shifting a partially projected one keeps the negative curvature of compressed grey

@@ -29,8 +29,9 @@ increment_failures (reason -> count), last_increment_failure (with "min-incremen
 backtracks, expansions, chord_steps, saddle_escapes, stability_checks, accepted_solves
 (increments, levels and falls ended at the acceptable residual, not at rtol: options
 acceptable_rtol, acceptable_iterations), failed_factorisations, analyses (symbolic),
-final_tangent ("true", "partial", "projected", "shifted": the tangent of the last
+final_tangent ("true", "nudged", "partial", "projected", "shifted": the tangent of the last
 factorisation), projected_steps (τ = 1), partial_steps (0 < τ < 1), shifted_steps,
+nudged_steps (the true tangent plus 1e-10 × its largest diagonal entry: option nudge_true_tangent),
 trust_factorisations (of K + σI for a step longer than the cap, option trust_steps),
 shift_cg_iterations (CG on the unshifted tangent where the factor was shifted:
 tangent.Linearisation.step), failed_true_tangents, last_failed_dof (particle and direction of

@@ -62,6 +62,7 @@ class Session:
         lin = Linearisation(model, self.backend, monitor)
         lin.tau = 0.0 if warm else float(opts.initial_projection)
         lin.shift_cg = bool(opts.shift_cg)
+        lin.nudge = bool(opts.nudge_true_tangent)
         max_step = opts.max_step_mm
         if max_step is None:
             max_step = 0.5 * float(np.min(problem.rest_lengths)) if len(problem.rest_lengths) else np.inf
@@ -119,6 +120,7 @@ class Session:
                  "failed_factorisations": done["failed_factorisations"], "analyses": done["analyses"],
                  "final_tangent": lin.kind, "projected_steps": lin.projected_steps,
                  "partial_steps": lin.modified_steps - lin.projected_steps, "shifted_steps": lin.shifted_steps,
+                 "nudged_steps": lin.nudged_steps,
                  "trust_factorisations": lin.trust_factorisations, "shift_cg_iterations": lin.shift_cg_iterations,
                  "failed_true_tangents": lin.failed_true, "last_failed_dof": lin.last_failed_dof,
                  "linear_solver": getattr(backend, "name", type(backend).__name__),

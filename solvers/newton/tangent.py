@@ -7,7 +7,10 @@ tangent factors, and relaxed by 4× after each first-try success (below 1e-3: th
 tangent, for quadratic convergence). The least modification that factors converges much
 faster than a full projection (benchmarks/README.md). A tangent that does not factor even at
 τ = 1 (a mechanism) gets a small diagonal shift; where Newton is to converge what L-BFGS left,
-its factor preconditions CG on the unshifted tangent (:meth:`Linearisation.step`).
+its factor preconditions CG on the unshifted tangent (:meth:`Linearisation.step`). With the
+option ``nudge_true_tangent`` an indefinite true tangent is first retried as K + NUDGE·max K_ii·I
+("nudged"), and a mechanism's shift is tried on the true tangent before any projection
+(:meth:`Linearisation._factor_nudged`).
 """
 from __future__ import annotations
 
@@ -23,6 +26,7 @@ from .model import Model, Point
 
 TAU_FIRST, TAU_MIN = 1e-2, 1e-3  # first partial projection after a failure; below this, true tangent
 SHIFT_TAUS = (TAU_FIRST, 0.1)  # partial projections a mechanism's shift is tried on before the full one
+NUDGE = 1e-10  # × the largest diagonal entry: the shift of a nudged true tangent (nudge_true_tangent)
 SHIFT_CG_ITERATIONS = 5  # CG iterations on the unshifted tangent per step with a shifted factor (step)
 SHIFT_CG_RTOL = 1e-3  # ... until ‖K p − rhs‖ ≤ this × ‖rhs‖ (an inexact Newton step)
 
@@ -40,6 +44,8 @@ class Linearisation:
         self.modified_steps = 0  # factorisations with τ > 0 ...
         self.projected_steps = 0  # ... of which τ = 1
         self.shifted_steps = 0
+        self.nudge = False  # retry an indefinite true tangent nudged before projecting it (_factor_nudged)
+        self.nudged_steps = 0
         self.trust_factorisations = 0  # factorisations of K + σI for a capped step (iteration._trust_step)
         self.shift_cg = False  # CG on the unshifted tangent where the factor is shifted (step)
         self.shift_cg_iterations = 0  # ... its iterations
@@ -73,6 +79,9 @@ class Linearisation:
                 self.last_failed_dof = describe_dof(model.free, error.column)
                 if tau == 0.0:
                     self.failed_true += 1
+                    if self.nudge and indefinite and self._factor_nudged(matrix):
+                        self.indefinite, self.mechanism = indefinite, False
+                        return self._hold(point, "nudged", 0.0, coefficients)
                 if not indefinite or tau >= 1.0 or self.mechanism:
                     self.monitor.note(f"tangent (tau = {tau:g}) not positive definite: "
                                       f"{dof_text(self.last_failed_dof)} has no stiffness; shifting")
@@ -95,6 +104,27 @@ class Linearisation:
                                               f"{dof_text(self.last_failed_dof)} has no stiffness")
         return self._factor_shifted(point, matrix, coefficients, tau if indefinite else None)
 
+    def _factor_nudged(self, matrix) -> bool:
+        """Factor the true tangent ``matrix`` plus NUDGE × its largest diagonal entry; True if it factors.
+
+        It factors where the true tangent's negative eigenvalues lie within that shift of zero:
+        grey and void material on the force plateau, whose compressed bonds leave eigenvalues of
+        ~−1e-12 of the largest diagonal entry (the certificate calls such a state stable, to
+        1e-8). Newton then keeps (nearly) the true tangent's curvature, which the projection
+        ladder removes: a level that crawled at 0.5 % a step on projected and shifted tangents
+        converges in a few steps (tests/test_crawling_level.py). Only with ``nudge_true_tangent``."""
+        model = self.model
+        diagonal = matrix.data[model.assembler.pattern(model.triangle)[3]]
+        largest = float(np.max(np.abs(diagonal))) if len(diagonal) else 0.0
+        if not (largest > 0 and np.isfinite(largest)):
+            return False
+        try:
+            self._factorize(matrix, shift=NUDGE * largest)
+        except NotPositiveDefinite:
+            return False
+        self.nudged_steps += 1
+        return True
+
     def _factor_shifted(self, point: Point, matrix, coefficients, tau: float | None) -> str:
         """A mechanism (particles without stiffness, e.g. void on a plateau): add a small diagonal shift.
 
@@ -115,6 +145,8 @@ class Linearisation:
             ladder, tau = [1.0], 1.0
         else:
             ladder = [t for t in sorted({*SHIFT_TAUS, tau, 1.0}) if t >= tau or tau >= 1.0]
+        if self.nudge:  # the true tangent shifted first: its curvature is what Newton converges with
+            ladder = [0.0] + [t for t in ladder if t > 0.0]
         assembled = tau  # the projection ``matrix`` holds
         for partial in ladder:
             if partial != assembled:
