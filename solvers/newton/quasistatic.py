@@ -21,7 +21,8 @@ Levels before the last converge to ``level_rtol`` (by default ``rtol``, as the l
 (after a snap, or where the branch ends) that Newton cannot settle in ``snap_iterations``
 (grey and void material on the force plateau: the projected model calls it flat and the line
 search cuts every step to a few percent) is minimised by L-BFGS (scipy) down to FALL_RTOL and
-Newton converges from there (benchmarks/README.md, "settings"). A level at which Newton runs
+Newton converges from there (benchmarks/README.md, "settings"), in up to FALL_ROUNDS rounds
+with Newton's budget doubling. A level at which Newton runs
 out of ``max_increment_iterations`` the same way is converged by L-BFGS and Newton from its
 predictor (:func:`_rescue`). Every converged level is checked for having left the branch
 (:func:`_jumped`: Newton's or L-BFGS's correction larger than the predictor's step, or the
@@ -49,6 +50,8 @@ from .stepping import Session, predict, warm_point
 
 MAX_SNAPS_PER_EVENT = 8  # re-snaps while the state reached is still unstable
 FALL_ITERATIONS = 20_000  # L-BFGS iterations of one fall
+FALL_EVALUATIONS = 15_000  # ... and energy evaluations (scipy's default maxfun; it usually ends a long fall first)
+FALL_ROUNDS = 4  # a fall's L-BFGS then Newton, repeated from L-BFGS's point while Newton does not converge
 FALL_RTOL = 1e-6  # L-BFGS stops at max|r_f| ≤ this × the force scale; Newton converges from there
 JUMP_RTOL = 0.05  # a converged reaction this far (relative) below the predictor's: the branch was left
 JUMP_RATIO = 1.0  # Newton's correction larger than the predictor's step (κ-weighted Δδ): the branch was left
@@ -312,23 +315,38 @@ def _fall(session: Session, lam: float, start: Point) -> Point:
         if failure.reason == "callback":
             raise
         ctx.monitor.note(f"Newton did not settle at load factor {lam:.4f} ({failure.reason}): L-BFGS")
-    return _minimise_and_converge(session, lam, start)
+    return _minimise_and_converge(session, lam, start, FALL_ROUNDS)
 
 
-def _minimise_and_converge(session: Session, lam: float, start: Point) -> Point:
+def _minimise_and_converge(session: Session, lam: float, start: Point, rounds: int = 1) -> Point:
     """L-BFGS from ``start``, then Newton at ``lam`` within ``snap_iterations`` (a budget of its own),
     a shifted factor preconditioning CG on the unshifted tangent (tangent.Linearisation.step):
-    what L-BFGS leaves is mostly soft modes, which Newton on the shifted factor alone crawls along."""
+    what L-BFGS leaves is mostly soft modes, which Newton on the shifted factor alone crawls along.
+
+    ``rounds`` > 1 (a fall: :func:`_fall`): where Newton does not converge, L-BFGS again from its
+    own last point and Newton with twice the budget, up to ``rounds`` times. A fall can start
+    within FALL_RTOL of equilibrium, so that L-BFGS stops at once, and still slide grey material on
+    the plateau a third of a millimetre down a valley too flat for ``snap_iterations`` Newton
+    iterations (tests/test_flat_fall.py: 3 rounds). A solve that converged in the first round is
+    unchanged."""
     ctx, opts = session.ctx, session.opts
-    fallen = _minimise(session, start)
-    ctx.lin.invalidate()
-    ctx.iteration_limit = ctx.counts.iterations + opts.snap_iterations
-    everywhere, ctx.lin.shift_cg = ctx.lin.shift_cg, True  # past L-BFGS what is left is soft modes
-    try:
-        point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, opts.snap_iterations)
-    finally:
-        ctx.lin.shift_cg = everywhere
-    return point
+    fallen = start
+    for round_ in range(rounds):
+        fallen = _minimise(session, fallen)
+        ctx.lin.invalidate()
+        budget = opts.snap_iterations * 2**round_
+        ctx.iteration_limit = ctx.counts.iterations + budget
+        everywhere, ctx.lin.shift_cg = ctx.lin.shift_cg, True  # past L-BFGS what is left is soft modes
+        try:
+            point, _ = iterate(ctx, fallen, lam, ctx.counts.increment_attempts, budget)
+            return point
+        except Failure as failure:
+            if failure.reason == "callback" or round_ == rounds - 1:
+                raise
+            ctx.monitor.note(f"Newton did not converge the fall at load factor {lam:.4f} ({failure.reason}): "
+                             f"L-BFGS again (round {round_ + 2} of {rounds})")
+        finally:
+            ctx.lin.shift_cg = everywhere
 
 
 def _minimise(session: Session, start: Point) -> Point:
@@ -351,7 +369,8 @@ def _minimise(session: Session, start: Point) -> Point:
 
     with threadpool_limits(limits=1, user_api="blas"):  # threaded BLAS on its tiny vectors: 30× slower
         found = minimize(energy_and_gradient, start.u[free], jac=True, method="L-BFGS-B",
-                         options={"maxiter": FALL_ITERATIONS, "gtol": tolerance, "ftol": 0.0, "maxcor": 10})
+                         options={"maxiter": FALL_ITERATIONS, "maxfun": FALL_EVALUATIONS, "gtol": tolerance,
+                                  "ftol": 0.0, "maxcor": 10})
     session.extras["lbfgs_iterations"] = session.extras.get("lbfgs_iterations", 0) + int(found.nit)
     u = start.u.copy()
     u[free] = found.x
