@@ -14,6 +14,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "ev
      .venv/bin/python benchmarks/bench_quasistatic.py trust         # trust_steps: K + σI against clipped (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
      .venv/bin/python benchmarks/bench_quasistatic.py leash [--ratios 2 4 8]  # abort_off_branch: increments stopped once off the branch (~3 min per ratio)
+     .venv/bin/python benchmarks/bench_quasistatic.py nudge         # the option nudge_true_tangent off and on
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -303,14 +304,10 @@ def _paper_materials() -> dict:
             **{name: ("lin",) for name in _case_names() if name not in (TOP, SETTLEMENT, BEAM)}}
 
 
-def leash(ratios):
-    """Cold paths with ``abort_off_branch`` off (each increment converged, then tested for having
-    left the branch) and on (the default: stopped once an iterate is LEASH_RATIO predictor steps
-    from the predictor; ``ratios``: the values of LEASH_RATIO to run), side by side: the column in
-    void, the uniform and the table's design of the main job, and every case's initial design
-    (χ = f) with each material the paper uses for it."""
-    from solvers.newton import quasistatic
-
+def _cold_analyses():
+    """(label, analyse(**Newton options)) of the cold paths the solver options are compared on: the
+    column in void, the uniform and the table's design of the main job, and every case's initial
+    design (χ = f) with each material the paper uses for it."""
     table, uniform, column = _cold_paths()
     analyses = [("column in void", column), ("main job, uniform χ = 0.3", uniform),
                 ("main job, the table's design", table)]
@@ -319,10 +316,53 @@ def leash(ratios):
                       lambda case=dn.load_case(name, material=material), **o:
                       dn.analyze(case, estimate_eigenvalue=False, **o))
                      for material in materials]
+    return analyses
+
+
+def nudge():
+    """The option nudge_true_tangent off (default) and on: the cold paths of :func:`_cold_analyses`,
+    then the main job's optimisation."""
+    print(f"{'analysis':>40} {'nudge':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'nudged':>6} {'snaps':>5}  U kN·mm, "
+          f"relative change of U and R against off")
+    for label, analyse in _cold_analyses():
+        off = None
+        for on in (False, True):
+            t0 = time.perf_counter()
+            res = analyse(nudge_true_tangent=on)
+            seconds = time.perf_counter() - t0
+            off = off or res
+            print(f"{label:>40} {'on' if on else 'off':>5} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} "
+                  f"{res.stats['nudged_steps']:6d} {len(res.events):5d}  {res.energy:.12g}  "
+                  f"{abs(res.energy / off.energy - 1):.1e} {abs(res.reaction / off.reaction - 1):.1e}  "
+                  f"{res.reason}, stable {res.stable}", flush=True)
+    scene = main_job_scene()
+    print(f"\nmain job: {'nudge':>5} {'steps':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'U_final kN·mm':>15}  "
+          f"largest relative difference of a step's U against off")
+    off = None
+    for on in (False, True):
+        t0 = time.perf_counter()
+        opt = dn.optimize(scene.with_overrides(**{"solver.newton.nudge_true_tangent": on}), progress=False)
+        seconds = time.perf_counter() - t0
+        energies = np.array([r["energy"] for r in opt.history])
+        off = energies if off is None else off
+        difference = np.max(np.abs(energies / off - 1)) if len(energies) == len(off) else np.nan
+        print(f"{'':>10}{'on' if on else 'off':>5} {len(opt.history):>5} {seconds:7.1f} "
+              f"{sum(r['iterations'] for r in opt.history):6d} {sum(r['factorisations'] for r in opt.history):6d} "
+              f"{opt.equilibrium.energy:15.9f}  {difference:.1e}", flush=True)
+
+
+def leash(ratios):
+    """Cold paths with ``abort_off_branch`` off (each increment converged, then tested for having
+    left the branch) and on (the default: stopped once an iterate is LEASH_RATIO predictor steps
+    from the predictor; ``ratios``: the values of LEASH_RATIO to run), side by side: the column in
+    void, the uniform and the table's design of the main job, and every case's initial design
+    (χ = f) with each material the paper uses for it."""
+    from solvers.newton import quasistatic
+
     default = quasistatic.LEASH_RATIO
     print(f"{'analysis':>40} {'leash':>6} {'time s':>7} {'it':>6} {'left-branch':>11} {'snaps':>5}  U kN·mm, "
           f"relative change of U and R against off")
-    for label, analyse in analyses:
+    for label, analyse in _cold_analyses():
         off = None
         for ratio in (None, *ratios):
             quasistatic.LEASH_RATIO = default if ratio is None else ratio
@@ -340,7 +380,7 @@ def leash(ratios):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "trust",
-                                           "warm", "leash"))
+                                           "warm", "leash", "nudge"))
     parser.add_argument("--rows", nargs="+", choices=[label for label in PROTOCOLS if label != "continuation"],
                         help="protocols: the rows besides continuation (default all)")
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
@@ -370,6 +410,8 @@ def main():
         warm(args.steps)
     elif args.part == "leash":
         leash(args.ratios)
+    elif args.part == "nudge":
+        nudge()
     else:
         rates(args.solvers, args.slow, args.figure)
 
