@@ -2,9 +2,12 @@
 
 Run: OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_paper_runs.py
      [--out DIR] [--only CASE:MATERIAL ...] [--max-steps N] [--protocol path|continuation] [--cold]
+     [--set NAME=VALUE ...]
 
 ``--cold`` sets optimization.warm_path = false: every OC step's design loaded from rest on its
-own quasi-static path (folder and table rows marked "cold").
+own quasi-static path (folder and table rows marked "cold"). ``--set NAME=VALUE`` (repeatable, a Python
+literal) overrides a scene key for every run, e.g. ``--set solver.newton.nudge_true_tangent=True``; give
+such runs their own ``--out`` (the table keys rows by their settings, the folders do not).
 
 Each run checkpoints into DIR/CASE-MATERIAL[-PROTOCOL]/checkpoint.npz after every step, so an
 interrupted benchmark resumes where it stopped; each finished run's row is written (atomically)
@@ -19,6 +22,7 @@ import numpy as np
 
 import deto_newton as dn
 from deto_newton.output import read_history_csv, write_history_csv
+from _cases import literal_assignments
 
 RUNS = [("three_support_top", m) for m in ("lin", "weak")] + [
     (case, m) for case in ("three_support_settlement", "doubly_fixed_beam") for m in ("lin", "weak", "weak_c", "weak_t")]
@@ -28,8 +32,9 @@ HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "reac
           "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
 
 
-def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None, cold: bool) -> dict:
-    scene = dn.load_case(case, material=material, warm_path=not cold)
+def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None, cold: bool,
+        overrides: dict) -> dict:
+    scene = dn.load_case(case, material=material, warm_path=not cold, **overrides)
     folder = out / "-".join([case, material] + ([protocol] if protocol else []) + (["cold"] if cold else []))
     folder.mkdir(parents=True, exist_ok=True)
     options = {"protocol": protocol} if protocol else {}
@@ -71,8 +76,9 @@ def cells(row: dict) -> list[str]:
 
 def _key(row: dict) -> tuple:
     """A table row's run: case, material, protocol option, step cap, cold (rows written before
-    --cold existed are warm)."""
-    return row["case"], row["material"], row.get("protocol_option"), row["max_steps_cap"], bool(row.get("cold"))
+    --cold existed are warm), settings (--set; none before it existed)."""
+    return (row["case"], row["material"], row.get("protocol_option"), row["max_steps_cap"], bool(row.get("cold")),
+            row.get("settings") or "")
 
 
 def main():
@@ -82,7 +88,11 @@ def main():
     parser.add_argument("--max-steps", type=int)
     parser.add_argument("--protocol", choices=("path", "continuation"))
     parser.add_argument("--cold", action="store_true", help="optimization.warm_path = false")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a scene override for every run (a Python literal), repeatable")
     args = parser.parse_args()
+    overrides = literal_assignments(args.set)
+    settings = "; ".join(f"{name}={value!r}" for name, value in sorted(overrides.items()))
     runs = [tuple(s.split(":", 1)) for s in args.only] if args.only else RUNS
     args.out.mkdir(parents=True, exist_ok=True)
     table_path = args.out / "table.csv"
@@ -90,13 +100,13 @@ def main():
     print(f"deto_newton from {Path(dn.__file__).parent}")
     for case, material in runs:
         cap = args.max_steps if args.max_steps is not None else dn.load_case(case, material=material).optimization.max_steps
-        key = (case, material, args.protocol, cap, args.cold)
+        key = (case, material, args.protocol, cap, args.cold, settings)
         done = [r for r in table if _key(r) == key]
         if done:
             row = done[-1]
         else:
-            row = {**run(case, material, args.out, args.max_steps, args.protocol, args.cold),
-                   "protocol_option": args.protocol, "cold": args.cold}
+            row = {**run(case, material, args.out, args.max_steps, args.protocol, args.cold, overrides),
+                   "protocol_option": args.protocol, "cold": args.cold, "settings": settings}
             table = [r for r in table if _key(r) != key]
             table.append(row)
             write_history_csv(table_path, table)
@@ -104,8 +114,9 @@ def main():
     print("\n| " + " | ".join(HEADER) + " |\n|" + "---|" * len(HEADER))
     for case, material in runs:
         for row in table:
-            run_case, run_material, protocol, _, cold = _key(row)  # every step cap
-            if (run_case, run_material, protocol, cold) == (case, material, args.protocol, args.cold):
+            run_case, run_material, protocol, _, cold, run_settings = _key(row)  # every step cap
+            if (run_case, run_material, protocol, cold, run_settings) == (case, material, args.protocol, args.cold,
+                                                                           settings):
                 print("| " + " | ".join(cells(row)) + " |")
 
 
