@@ -16,7 +16,7 @@ class IterationRecord:
     residual_norm: float  # max|r_f|, kN, after the step
     step_norm: float  # largest nodal step actually taken, mm
     line_search: float  # step fraction α of the (capped) Newton step
-    tangent: str  # "true", "partial", "projected", "shifted" or "chord"
+    tangent: str  # "true", "nudged", "partial", "projected", "shifted" or "chord"
     projection: float  # τ of the tangent (0: true, 1: fully projected)
     energy: float  # Π after the step, kN·mm
     backtracks: int
