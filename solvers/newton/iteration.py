@@ -156,9 +156,11 @@ def iterate(ctx: Context, point: Point, lam: float, attempt: int, budget: int):
             clipped_slope = dot(r_f, clipped[free])
             if clipped_slope < 0:
                 step, slope, cap, predicted = clipped, clipped_slope, 1.0, 0.0
-        # extend only true-tangent steps: with a projected tangent a bigger gain than predicted means
-        # negative curvature, and running along it would buckle the structure, not walk down a stiffening
-        longest = ctx.max_step / max(largest_nodal(step), 1e-300) if cap == 1.0 and lin.tau_used == 0.0 else 1.0
+        # extend only true-tangent steps: with a projected (or nudged) tangent a bigger gain than predicted
+        # means negative curvature, and running along it would buckle the structure, not walk down a
+        # stiffening. Extended nudged steps slid settlement weak's grey material down a flat valley up to 16×
+        # at a time: its OC step 8 took 387 s in a run with nudge_true_tangent, 76 s replayed unextended
+        longest = ctx.max_step / max(largest_nodal(step), 1e-300) if cap == 1.0 and lin.kind == "true" else 1.0
         trial, alpha, backtracks = line_search(model, point, cap * step, cap * slope, opts, predicted,
                                                min(opts.max_expansion, longest))
         counts.backtracks += backtracks
