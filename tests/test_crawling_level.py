@@ -10,6 +10,11 @@ default Newton gains 0.5 % a step, and such a level is accepted at the acceptabl
 checks. With the option ``nudge_true_tangent`` (the true tangent shifted by 1e-10 of its largest
 diagonal entry instead of projected: solvers.newton.tangent) the level converges in a few
 iterations, which the first test checks.
+
+The same run's OC step 30 (a run at commit 9ccbf10, session 14) ended it "equilibrium-failed":
+its last level's warm start and then its whole path from rest crawled out of their iterations
+at λ = 0.2 (about 70 s). With the option the last level's warm start converges in about 50
+iterations, which the last test checks.
 """
 from pathlib import Path
 
@@ -22,6 +27,7 @@ from solvers.newton.options import NewtonOptions
 from solvers.newton.stepping import Session
 
 STATE = Path(__file__).parent / "data" / "settlement_weak_crawling_level.npz"
+STEP_30 = Path(__file__).parent / "data" / "settlement_weak_step30.npz"  # its design and warm last level
 
 
 def test_a_nudged_true_tangent_converges_the_crawling_level_in_a_few_iterations(case):
@@ -60,3 +66,18 @@ def _crawling_level(case, options):
     start = ctx.model.point(u)
     assert np.allclose(start.u[problem.prescribed_dofs], load_factor * problem.prescribed_mm)
     return ctx, start, load_factor
+
+
+def test_a_nudged_true_tangent_converges_the_step_whose_run_failed(case):
+    from deto_newton.analysis import analyze_problem
+
+    with np.load(STEP_30) as saved:
+        chi, last_level = saved["chi"], saved["warm_last_level"]
+    problem, scene = case("three_support_settlement", chi, material="weak")
+    warm = np.full((40, problem.n_dofs), np.nan)  # the path's 40 levels, only the last one known
+    warm[-1] = last_level
+    result = analyze_problem(problem, scene, warm_path=warm, fallback=None, nudge_true_tangent=True)
+    assert result.converged and result.stable is True and result.stats["load_factor"] == 1.0
+    assert result.stats["warm_start"] == "path, last level only" and result.iterations <= 100
+    assert result.stats["relative_residual"] <= NewtonOptions().acceptable_rtol
+    assert result.stats["nudged_steps"] > 0
