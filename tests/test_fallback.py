@@ -1,4 +1,5 @@
-"""Newton's FIRE fallback: a Newton run that gives up is finished by FIRE and polished by Newton."""
+"""Newton gives up: the same solve retried with nudge_true_tangent, then the FIRE fallback finishes it
+and Newton polishes."""
 import numpy as np
 import pytest
 
@@ -53,3 +54,30 @@ def test_fallback_off_reports_newton_failure(problem):
 def test_unknown_fallback_is_an_error(problem):
     with pytest.raises(ValueError, match="fallback = 'lbfgs'"):
         newton.solve(problem, protocol="continuation", fallback="lbfgs")
+
+
+def test_a_solve_that_gives_up_is_retried_nudged_before_the_fallback(case, monkeypatch):
+    """three_support_settlement weak's OC step 30 (tests/test_crawling_level.py): its solve gives
+    up (here after 10 iterations a level, to be quick), the retry with nudge_true_tangent converges
+    from the warm last level; the result says so and counts both solves' work."""
+    from dataclasses import replace
+    from pathlib import Path
+
+    from deto_newton.analysis import analyze_problem
+    from solvers.newton import fallback
+
+    with np.load(Path(__file__).parent / "data" / "settlement_weak_step30.npz") as saved:
+        chi, last_level = saved["chi"], saved["warm_last_level"]
+    problem, scene = case("three_support_settlement", chi, material="weak")
+    warm = np.full((40, problem.n_dofs), np.nan)
+    warm[-1] = last_level
+    solve = fallback.newton_solve
+    monkeypatch.setattr(fallback, "newton_solve", lambda p, opts, **call: solve(
+        p, opts if opts.nudge_true_tangent else replace(opts, level_iterations=10), **call))
+    res = analyze_problem(problem, scene, warm_path=warm, fallback=None)
+    retry = res.stats["nudged_retry"]
+    assert res.converged and res.stable is True and res.reason == "converged" and res.protocol == "path"
+    assert retry["first_reason"] == "max-iterations" and retry["first_load_factor"] < 1.0
+    assert res.iterations > retry["first_iterations"] > 0 and res.stats["nudged_steps"] > 0
+    off = analyze_problem(problem, scene, warm_path=warm, fallback=None, retry_nudged=False)
+    assert not off.converged and "nudged_retry" not in off.stats

@@ -41,6 +41,8 @@ last level failed: from rest", "path, last level unstable: from rest"),
 seconds_{assembly, evaluation, factorisation, solve}, criterion ("relative-residual",
 "absolute-residual", "acceptable-residual", ...: what ended the last solve),
 residual_norm, force_scale, tolerance, relative_residual, energy_decrement, fallback,
+nudged_retry (the first solve's reason, iterations, load factor and seconds, where it gave up and
+the result is the retry's with nudge_true_tangent: option retry_nudged),
 certificate_factorisations and certificate_solves (the stability certificates' work, not in
 the result's factorisations / solves), warm_levels (protocol "path": levels started from the
 warm path), levels_solved (protocol "path": load levels solved, 1 where the warm last level

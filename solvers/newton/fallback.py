@@ -1,6 +1,7 @@
-"""The Newton → FIRE → Newton chain: when Newton gives up, damped dynamics continue from the
-last converged state, then Newton polishes (DESIGN.md: "optionally hand the last converged
-state to FIRE")."""
+"""The Newton → nudged Newton → FIRE → Newton chain: when Newton gives up, the same solve is
+retried with ``nudge_true_tangent`` (``retry_nudged``); when that gives up too, damped dynamics
+continue from the last converged state, then Newton polishes (DESIGN.md: "optionally hand the
+last converged state to FIRE")."""
 from __future__ import annotations
 
 import time
@@ -26,8 +27,14 @@ def solve_with_fallback(problem: EquilibriumProblem, opts: NewtonOptions, *, wor
     """
     first = newton_solve(problem, opts, workspace=workspace, trace_path=trace_path, **call)
     # a linear problem either solves in one factorisation or is singular (a mechanism):
-    # dynamics cannot help there; a callback that stopped Newton meant it
-    if first.converged or opts.fallback is None or first.reason == "callback" or problem.is_linear:
+    # neither a retry nor dynamics can help there; a callback that stopped Newton meant it
+    if first.converged or first.reason == "callback" or problem.is_linear:
+        return first
+    if opts.retry_nudged and not opts.nudge_true_tangent:
+        first = _retry_nudged(problem, opts, first, workspace=workspace, trace_path=trace_path, **call)
+        if first.converged or first.reason == "callback":
+            return first
+    if opts.fallback is None:
         return first
     from .. import fire  # only needed on this rare path
 
@@ -64,3 +71,24 @@ def solve_with_fallback(problem: EquilibriumProblem, opts: NewtonOptions, *, wor
         setattr(chosen, name, sum(getattr(r, name) for r in (first, dynamics, polished)))
     chosen.seconds = first.seconds + record["seconds"]
     return chosen
+
+
+def _retry_nudged(problem: EquilibriumProblem, opts: NewtonOptions, first: EquilibriumResult, *,
+                  workspace: Workspace | None, trace_path: bool, **call) -> EquilibriumResult:
+    """The same solve with ``nudge_true_tangent``, where ``first`` (without it) gave up: the retry's
+    result, with ``stats["nudged_retry"]`` (the first solve's reason, iterations, load factor and
+    seconds) and the work of both solves, whether the retry converged or not.
+
+    A level of grey material on the plateau whose true tangent round-off makes indefinite can
+    crawl on projected and shifted tangents where the nudged true tangent converges it in a few
+    iterations (tests/test_crawling_level.py: the OC step that ended three_support_settlement
+    weak's run converges in 53). The option is not the default because it changes outcomes of
+    solves that converge without it (README, "nudge_true_tangent"); a retry changes none of them."""
+    retried = newton_solve(problem, replace(opts, nudge_true_tangent=True), workspace=workspace,
+                           trace_path=trace_path, **call)
+    retried.stats = {**retried.stats, "nudged_retry": {
+        "first_reason": first.reason, "first_iterations": first.iterations,
+        "first_load_factor": first.stats.get("load_factor", 0.0), "first_seconds": first.seconds}}
+    for name in ("iterations", "force_evaluations", "factorisations", "solves", "seconds"):
+        setattr(retried, name, getattr(first, name) + getattr(retried, name))
+    return retried
