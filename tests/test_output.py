@@ -379,13 +379,27 @@ def test_a_million_particle_design_is_drawn_as_an_image_with_the_same_ink(tmp_pa
     assert image > 0 and abs(image / disks - 1) < 0.15  # hexagonal disks cover 91 % of their box
 
 
-def test_plot_design_is_fast_for_30000_particles(tmp_path):
+def test_plot_design_draws_30000_particles_as_one_collection(tmp_path, monkeypatch):
+    """What keeps a large design's figure fast (bench_output.py times it): its disks are one
+    collection per panel, never one artist per particle."""
+    from matplotlib.axes import Axes
+
+    added = {"patches": 0, "collections": 0}
+    add_patch, add_collection = Axes.add_patch, Axes.add_collection
+
+    def count(kind, original):
+        def wrapped(self, artist, *args, **kwargs):
+            added[kind] += 1
+            return original(self, artist, *args, **kwargs)
+        return wrapped
+
+    monkeypatch.setattr(Axes, "add_patch", count("patches", add_patch))
+    monkeypatch.setattr(Axes, "add_collection", count("collections", add_collection))
     pos = hex_positions(300, 100)
     assert len(pos) == 29950
     chi = np.clip(np.sin(pos[:, 0] / 9) ** 2, 1e-3, 1)
-    start = time.perf_counter()
     assert_png(plot_design(tmp_path / "big.png", pos, 0.5, chi, chi * pos[:, 1]))
-    assert time.perf_counter() - start < 10.0
+    assert 1 <= added["collections"] <= 4 and added["patches"] <= 4
 
 
 def test_plot_history(tmp_path):
