@@ -82,6 +82,7 @@ def _step_record(scene: Scene, applied_forces: np.ndarray, step: int, result: Eq
         "snaps": len(result.events),
         "levels": int(result.stats.get("levels_solved", 0)),  # path levels solved (1: the warm last level alone)
         "accepted": int(result.stats.get("accepted_solves", 0)),  # solves ended at Newton's acceptable residual
+        "retried": "nudged_retry" in result.stats,  # Newton gave up and its nudged retry made this state
         "iterations": result.iterations,
         "factorisations": result.factorisations,
         "solver_seconds": result.seconds,

@@ -81,3 +81,23 @@ def test_a_solve_that_gives_up_is_retried_nudged_before_the_fallback(case, monke
     assert res.iterations > retry["first_iterations"] > 0 and res.stats["nudged_steps"] > 0
     off = analyze_problem(problem, scene, warm_path=warm, fallback=None, retry_nudged=False)
     assert not off.converged and "nudged_retry" not in off.stats
+
+
+def test_history_marks_the_steps_whose_analysis_was_retried(three_support_top, monkeypatch):
+    """Every first solve made to give up at once (a level budget of one iteration): every OC step's
+    state is the nudged retry's, and history says so; without the patch no step is."""
+    from dataclasses import replace
+
+    import deto_newton as dn
+    from solvers.newton import fallback
+
+    scene = three_support_top(20, 7, "weak")[1]
+    plain = dn.optimize(scene, progress=False, max_steps=2)
+    solve = fallback.newton_solve
+    monkeypatch.setattr(fallback, "newton_solve", lambda p, opts, **call: solve(
+        p, opts if opts.nudge_true_tangent else replace(opts, level_iterations=1), **call))
+    retried = dn.optimize(scene, progress=False, max_steps=2)
+    assert [r["retried"] for r in plain.history] == [False, False]
+    assert [r["retried"] for r in retried.history] == [True, True]
+    assert all(r["protocol"] == "path" and r["solver_reason"] == "converged" for r in retried.history)
+    assert [r["energy"] for r in retried.history] == pytest.approx([r["energy"] for r in plain.history], rel=1e-8)
