@@ -59,6 +59,12 @@ def fallback_steps(history) -> list[int]:
     return [int(row["step"]) for row in history if "fallback" in str(row.get("protocol") or "")]
 
 
+def retried_steps(history) -> list[int]:
+    """The OC steps whose analysis Newton gave up on and its nudged retry made (history's ``retried``
+    column; solvers.newton.fallback): on the run's protocol, by another tangent policy."""
+    return [int(row["step"]) for row in history if row.get("retried") in (True, "True")]
+
+
 def last_level_steps(history) -> int:
     """How many OC steps' analyses solved their warm path's last level alone (history ``levels`` = 1:
     the previous design's full-load state continued and certified stable, solvers.newton
@@ -102,6 +108,7 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
         "steps_warm_path": opt.stats.get("warm_path", False),
         "steps_last_level_only": last_level_steps(opt.history),
         "fallback_steps": fallback_steps(opt.history),
+        "retried_steps": retried_steps(opt.history),
         "final": {
             "energy_kN_mm": eq.energy,
             "reaction_kN": eq.reaction,

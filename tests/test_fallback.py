@@ -89,6 +89,7 @@ def test_history_marks_the_steps_whose_analysis_was_retried(three_support_top, m
     from dataclasses import replace
 
     import deto_newton as dn
+    from deto_newton.run_output import retried_steps
     from solvers.newton import fallback
 
     scene = three_support_top(20, 7, "weak")[1]
@@ -101,3 +102,5 @@ def test_history_marks_the_steps_whose_analysis_was_retried(three_support_top, m
     assert [r["retried"] for r in retried.history] == [True, True]
     assert all(r["protocol"] == "path" and r["solver_reason"] == "converged" for r in retried.history)
     assert [r["energy"] for r in retried.history] == pytest.approx([r["energy"] for r in plain.history], rel=1e-8)
+    assert retried_steps(retried.history) == [1, 2] and retried_steps(plain.history) == []
+    assert retried_steps([{"step": 3, "retried": "True"}, {"step": 4}]) == [3]  # read back from history.csv, or older

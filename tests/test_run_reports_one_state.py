@@ -25,7 +25,7 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
     summary = json.loads((out / "summary.json").read_text())
     final = summary["final"]
     assert summary["protocol"] == "path" and final["equilibrium_protocol"] == "path"
-    assert summary["fallback_steps"] == [] and "FIRE fallback" not in last_line
+    assert summary["fallback_steps"] == [] and "FIRE fallback" not in last_line and summary["retried_steps"] == []
     assert summary["steps_warm_path"] is True and "OC steps warm-started" in last_line
     assert summary["steps_last_level_only"] == 2 and "(2 of 3 by their last level alone)" in last_line
     assert final["stable"] is True and final["certificate"]["negative_eigenvalues"] == 0
@@ -47,7 +47,7 @@ def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary
     out, last_line = _run(tmp_path, capsys, "weak", 20, 8, 2, "solver.newton.level_iterations=1")
     assert "2 of 2 steps finished by the FIRE fallback, not on the path (step 1, 2: history.csv)" in last_line
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["fallback_steps"] == [1, 2]
+    assert summary["fallback_steps"] == [1, 2] and summary["retried_steps"] == []  # the retry gave up too
     history = read_history_csv(out / "history.csv")
     assert [row["protocol"] for row in history] == ["path + fire fallback"] * 2
 
