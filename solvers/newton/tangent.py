@@ -141,18 +141,21 @@ class Linearisation:
         diagonal = matrix.data[model.assembler.pattern(model.triangle)[3]]
         base = float(np.mean(np.abs(diagonal))) if len(diagonal) else 1.0
         base = base if base > 0 and np.isfinite(base) else 1.0
+        nudged_first = self.nudge and tau == 0.0  # factor() has just tried the true tangent nudged
         if tau is None:
             ladder, tau = [1.0], 1.0
         else:
             ladder = [t for t in sorted({*SHIFT_TAUS, tau, 1.0}) if t >= tau or tau >= 1.0]
-        if self.nudge:  # the true tangent shifted first: its curvature is what Newton converges with
-            ladder = [0.0] + [t for t in ladder if t > 0.0]
+            if self.nudge:  # the true tangent shifted first: its curvature is what Newton converges with
+                ladder = [0.0] + [t for t in ladder if t > 0.0]
         assembled = tau  # the projection ``matrix`` holds
         for partial in ladder:
             if partial != assembled:
                 matrix, coefficients, _ = model.tangent(point, partial)
                 assembled = partial
             exponents = (-10, -8, -6, -4, -2) if partial >= 1.0 else (-10, -8)
+            if partial == 0.0 and nudged_first:  # base·1e-10 ≤ NUDGE·max K_ii, which just failed
+                exponents = exponents[1:]
             for exponent in exponents:
                 try:
                     self._factorize(matrix, shift=base * 10.0**exponent)
