@@ -9,11 +9,12 @@ from deto_newton.cli import main
 from deto_newton.output import read_design_npz, read_history_csv
 
 
-def _run(tmp_path, capsys, material: str, nelx: int, nely: int, steps: int, *sets: str):
-    """``deto run three_support_top`` on a small lattice: (run folder, the CLI's result line)."""
+def _run(tmp_path, capsys, material: str, nelx: int, nely: int, steps: int, *sets: str,
+         case: str = "three_support_top"):
+    """``deto run CASE`` on a small lattice: (run folder, the CLI's result line)."""
     out = tmp_path / "run"
     options = [f"{k}={v}" for k, v in (("lattice.nelx", nelx), ("lattice.nely", nely))] + list(sets)
-    status = main(["run", "three_support_top", "--material", material, *[a for o in options for a in ("--set", o)],
+    status = main(["run", case, "--material", material, *[a for o in options for a in ("--set", o)],
                    "--max-steps", str(steps), "--out", str(out), "--quiet"])
     assert status == 0
     return out, capsys.readouterr().out.strip().splitlines()[-2]
@@ -91,10 +92,7 @@ def test_a_state_accepted_at_the_acceptable_residual_says_so_everywhere(tmp_path
 
 def test_a_linear_run_does_not_say_its_steps_were_warm(tmp_path, capsys):
     """The cantilever's lin steps are one linear solve each: no path, nothing warm-started."""
-    out = tmp_path / "run"
-    assert main(["run", "cantilever", "--set", "lattice.nelx=20", "--set", "lattice.nely=7", "--max-steps", "2",
-                 "--out", str(out), "--quiet"]) == 0
-    last_line = capsys.readouterr().out.strip().splitlines()[-2]
+    out, last_line = _run(tmp_path, capsys, "lin", 20, 7, 2, case="cantilever")
     assert "warm-started" not in last_line and "linear" in last_line
     assert json.loads((out / "summary.json").read_text())["steps_warm_path"] is False
     assert [row["protocol"] for row in read_history_csv(out / "history.csv")] == ["linear"] * 2
