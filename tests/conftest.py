@@ -6,6 +6,9 @@ supports by hand, so a test and the case file cannot drift apart.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
+import numpy as np
 import pytest
 
 import deto_newton as dn
@@ -39,3 +42,16 @@ def three_support_top():
     """Factory ``three_support_top(nelx=90, nely=30, material="weak", chi=None, imposed_mm=None,
     **overrides) -> (problem, scene)``; see :func:`three_support_top_problem`."""
     return three_support_top_problem
+
+
+@pytest.fixture(scope="session")
+def settlement_weak_step30():
+    """(problem, scene, warm path) of the OC step that ended three_support_settlement weak's run at
+    commit 9ccbf10 (equilibrium-failed): its design and the previous design's state at the path's
+    last level (``tests/data/settlement_weak_step30.npz``; the levels below were not known: NaN)."""
+    with np.load(Path(__file__).parent / "data" / "settlement_weak_step30.npz") as saved:
+        chi, last_level = saved["chi"], saved["warm_last_level"]
+    problem, scene = case_problem("three_support_settlement", chi, material="weak")
+    warm = np.full((40, problem.n_dofs), np.nan)  # the path's 40 levels, only the last one known
+    warm[-1] = last_level
+    return problem, scene, warm

@@ -27,7 +27,6 @@ from solvers.newton.options import NewtonOptions
 from solvers.newton.stepping import Session
 
 STATE = Path(__file__).parent / "data" / "settlement_weak_crawling_level.npz"
-STEP_30 = Path(__file__).parent / "data" / "settlement_weak_step30.npz"  # its design and warm last level
 
 
 def test_a_nudged_true_tangent_converges_the_crawling_level_in_a_few_iterations(case):
@@ -68,14 +67,10 @@ def _crawling_level(case, options):
     return ctx, start, load_factor
 
 
-def test_a_nudged_true_tangent_converges_the_step_whose_run_failed(case):
+def test_a_nudged_true_tangent_converges_the_step_whose_run_failed(settlement_weak_step30):
     from deto_newton.analysis import analyze_problem
 
-    with np.load(STEP_30) as saved:
-        chi, last_level = saved["chi"], saved["warm_last_level"]
-    problem, scene = case("three_support_settlement", chi, material="weak")
-    warm = np.full((40, problem.n_dofs), np.nan)  # the path's 40 levels, only the last one known
-    warm[-1] = last_level
+    problem, scene, warm = settlement_weak_step30
     result = analyze_problem(problem, scene, warm_path=warm, fallback=None, nudge_true_tangent=True)
     assert result.converged and result.stable is True and result.stats["load_factor"] == 1.0
     assert result.stats["warm_start"] == "path, last level only" and result.iterations <= 100

@@ -56,21 +56,16 @@ def test_unknown_fallback_is_an_error(problem):
         newton.solve(problem, protocol="continuation", fallback="lbfgs")
 
 
-def test_a_solve_that_gives_up_is_retried_nudged_before_the_fallback(case, monkeypatch):
+def test_a_solve_that_gives_up_is_retried_nudged_before_the_fallback(settlement_weak_step30, monkeypatch):
     """three_support_settlement weak's OC step 30 (tests/test_crawling_level.py): its solve gives
     up (here after 10 iterations a level, to be quick), the retry with nudge_true_tangent converges
     from the warm last level; the result says so and counts both solves' work."""
     from dataclasses import replace
-    from pathlib import Path
 
     from deto_newton.analysis import analyze_problem
     from solvers.newton import fallback
 
-    with np.load(Path(__file__).parent / "data" / "settlement_weak_step30.npz") as saved:
-        chi, last_level = saved["chi"], saved["warm_last_level"]
-    problem, scene = case("three_support_settlement", chi, material="weak")
-    warm = np.full((40, problem.n_dofs), np.nan)
-    warm[-1] = last_level
+    problem, scene, warm = settlement_weak_step30
     solve = fallback.newton_solve
     monkeypatch.setattr(fallback, "newton_solve", lambda p, opts, **call: solve(
         p, opts if opts.nudge_true_tangent else replace(opts, level_iterations=10), **call))
