@@ -15,6 +15,9 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "ev
      .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
      .venv/bin/python benchmarks/bench_quasistatic.py leash [--ratios 2 4 8]  # abort_off_branch: increments stopped once off the branch (~3 min per ratio)
      .venv/bin/python benchmarks/bench_quasistatic.py nudge         # the option nudge_true_tangent off and on
+     .venv/bin/python benchmarks/bench_quasistatic.py leash-iterations [--values 8 12] [--option NAME=VALUE]
+                                                                   # a leashed increment cut after this many
+                                                                   # iterations (~5 min)
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -335,20 +338,7 @@ def nudge():
                   f"{res.stats['nudged_steps']:6d} {len(res.events):5d}  {res.energy:.12g}  "
                   f"{abs(res.energy / off.energy - 1):.1e} {abs(res.reaction / off.reaction - 1):.1e}  "
                   f"{res.reason}, stable {res.stable}", flush=True)
-    scene = main_job_scene()
-    print(f"\nmain job: {'nudge':>5} {'steps':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'U_final kN·mm':>15}  "
-          f"largest relative difference of a step's U against off")
-    off = None
-    for on in (False, True):
-        t0 = time.perf_counter()
-        opt = dn.optimize(scene.with_overrides(**{"solver.newton.nudge_true_tangent": on}), progress=False)
-        seconds = time.perf_counter() - t0
-        energies = np.array([r["energy"] for r in opt.history])
-        off = energies if off is None else off
-        difference = np.max(np.abs(energies / off - 1)) if len(energies) == len(off) else np.nan
-        print(f"{'':>10}{'on' if on else 'off':>5} {len(opt.history):>5} {seconds:7.1f} "
-              f"{sum(r['iterations'] for r in opt.history):6d} {sum(r['factorisations'] for r in opt.history):6d} "
-              f"{opt.equilibrium.energy:15.9f}  {difference:.1e}", flush=True)
+    _main_job_with("solver.newton.nudge_true_tangent", [False, True])
 
 
 def leash(ratios):
@@ -377,10 +367,50 @@ def leash(ratios):
     quasistatic.LEASH_RATIO = default
 
 
+def leash_iterations(values, options):
+    """Cold paths with the option leash_iterations at 0 (the default: a leashed increment runs up to
+    max_increment_iterations) and at each of ``values``, then the main job's optimisation with each:
+    the analyses of :func:`_cold_analyses`. ``options``: Newton options for every analysis and run."""
+    values = [0, *[v for v in values if v != 0]]
+    print(f"{'analysis':>40} {'limit':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'left-branch':>11} {'snaps':>5}  "
+          f"U kN·mm, relative change of U and R against 0")
+    for label, analyse in _cold_analyses():
+        base = None
+        for value in values:
+            t0 = time.perf_counter()
+            res = analyse(leash_iterations=value, **options)
+            seconds = time.perf_counter() - t0
+            base = base or res
+            left = res.stats["increment_failures"].get("left-branch", 0)
+            print(f"{label:>40} {value:5d} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} {left:11d} "
+                  f"{len(res.events):5d}  {res.energy:.12g}  {abs(res.energy / base.energy - 1):.1e} "
+                  f"{abs(res.reaction / base.reaction - 1):.1e}  {res.reason}, stable {res.stable}", flush=True)
+    _main_job_with("solver.newton.leash_iterations", values, options)
+
+
+def _main_job_with(setting: str, values, options=None):
+    """The main job's optimisation with ``setting`` at each of ``values`` (the first is the base);
+    ``options``: further Newton options."""
+    scene = main_job_scene().with_overrides(**{f"solver.newton.{k}": v for k, v in (options or {}).items()})
+    print(f"\nmain job, {setting}: {'value':>6} {'steps':>5} {'time s':>7} {'it':>6} {'fact.':>6} "
+          f"{'U_final kN·mm':>15}  largest relative difference of a step's U against {values[0]}")
+    base = None
+    for value in values:
+        t0 = time.perf_counter()
+        opt = dn.optimize(scene.with_overrides(**{setting: value}), progress=False)
+        seconds = time.perf_counter() - t0
+        energies = np.array([r["energy"] for r in opt.history])
+        base = energies if base is None else base
+        difference = np.max(np.abs(energies / base - 1)) if len(energies) == len(base) else np.nan
+        print(f"{'':>{len(setting) + 10}}{str(value):>6} {len(opt.history):>5} {seconds:7.1f} "
+              f"{sum(r['iterations'] for r in opt.history):6d} {sum(r['factorisations'] for r in opt.history):6d} "
+              f"{opt.equilibrium.energy:15.9f}  {difference:.1e}", flush=True)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "trust",
-                                           "warm", "leash", "nudge"))
+                                           "warm", "leash", "nudge", "leash-iterations"))
     parser.add_argument("--rows", nargs="+", choices=[label for label in PROTOCOLS if label != "continuation"],
                         help="protocols: the rows besides continuation (default all)")
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
@@ -392,8 +422,10 @@ def main():
     parser.add_argument("--steps", type=int, default=6, help="warm: OC steps of the main job")
     parser.add_argument("--ratios", type=float, nargs="+", default=[4.0],
                         help="leash: values of solvers.newton.quasistatic.LEASH_RATIO to run (default 4, the default)")
+    parser.add_argument("--values", type=int, nargs="+", default=[8, 12],
+                        help="leash-iterations: the option's values to run besides 0 (the default)")
     parser.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
-                        help="shifts: a Newton option for every analysis (the value is a Python literal)")
+                        help="shifts, leash-iterations: a Newton option for every analysis (a Python literal)")
     args = parser.parse_args()
     options = literal_assignments(args.option)
     if args.part == "protocols":
@@ -412,6 +444,8 @@ def main():
         leash(args.ratios)
     elif args.part == "nudge":
         nudge()
+    elif args.part == "leash-iterations":
+        leash_iterations(args.values, options)
     else:
         rates(args.solvers, args.slow, args.figure)
 

@@ -30,6 +30,7 @@ class NewtonOptions:
     path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
     locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
     abort_off_branch: bool = True  # stop a path increment once an iterate has left the branch (quasistatic._solve_at)
+    leash_iterations: int = 0  # > 0: ... or once it has taken this many iterations unconverged; then it is halved
     warm_final_first: bool = True  # a warm path tries its last level first (quasistatic._final_from_warm)
     level_iterations: int = 2000  # Newton iterations per load level of the path (sub-increments included)
     snap_iterations: int = 200  # Newton iterations to settle after a snap (then L-BFGS, then as many again)
@@ -78,7 +79,8 @@ class NewtonOptions:
                          "initial_increment", "grow", "armijo", "reuse_below", "expand_ratio", "max_expansion")
         require_count(self, "max_iterations", "warm_iterations", "max_increment_iterations", "easy_iterations",
                       "max_backtracks", "max_reuse")
-        require_count(self, "stall_iterations", "escape_saddles", "acceptable_iterations", minimum=0)
+        require_count(self, "stall_iterations", "escape_saddles", "acceptable_iterations", "leash_iterations",
+                      minimum=0)
         require_optional_positive(self, "atol", "max_step_mm")
         require_fraction(self, "initial_projection", "raise_projection_below", "stall_energy")
         require_bool(self, "adaptive_increments", "clip_particles", "trust_steps", "shift_cg", "nudge_true_tangent",

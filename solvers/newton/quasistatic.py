@@ -30,7 +30,9 @@ reaction dropping): such an increment is retried in halves down to ``locate_tole
 descent cannot carry the path through a loss of stability unseen. An increment larger than that
 is stopped as soon as an iterate is LEASH_RATIO predictor steps from the predictor
 ("left-branch"), rather than converged into the state it would be discarded for: 19–32 % fewer
-iterations on the main job's cold paths, the same states (``bench_quasistatic.py leash``).
+iterations on the main job's cold paths, the same states (``bench_quasistatic.py leash``). With
+``leash_iterations`` such an increment is also stopped once it has taken that many iterations
+unconverged: Newton crawling from the predictor, cut in half like one that left the branch.
 Where the branch is left within that tolerance the structure falls along the unstable mode at
 the predictor (:func:`_leave`), which makes the outcome at a symmetric bifurcation independent
 of round-off.
@@ -189,13 +191,20 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
     if start is None:
         start = predict(ctx, history, lam)
     ctx.iteration_limit = budget_end
+    iterations = iterations or session.opts.max_increment_iterations
+    short = None  # a leashed increment's own iteration allowance (leash_iterations), if it is the tighter
     if leash is not None:
         weights, previous = leash
         reach = LEASH_RATIO * _weighted_move(weights, start, previous)
         ctx.leash = lambda point: _weighted_move(weights, point, start) > reach
+        if 0 < session.opts.leash_iterations < iterations:
+            short = iterations = session.opts.leash_iterations
     try:
-        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts,
-                           iterations or session.opts.max_increment_iterations)
+        point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, iterations)
+    except Failure as failure:
+        if short is not None and failure.reason == "max-increment-iterations":
+            raise Failure("left-branch", f"not converged in leash_iterations = {short}") from None
+        raise
     finally:
         ctx.leash = None
     return start, point
