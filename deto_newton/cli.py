@@ -16,6 +16,7 @@ from solvers.registry import solver_names
 
 from .analysis import analyze, describe_equilibrium, solver_spec
 from .errors import SceneError
+from .heartbeat import Heartbeat
 from .oc import OptimalityCriteriaError
 from .optimize import optimize
 from .output import read_design_npz
@@ -118,7 +119,8 @@ def _cmd_analyze(args) -> int:
             raise CommandError(f"--design {args.design}: the file has no 'chi' array")
         chi = data["chi"]
     curve = {"path_points": np.linspace(0.0, 1.0, PATH_POINTS)} if solver_spec(args.solver).takes_path_points else {}
-    result = analyze(scene, chi=chi, solver=args.solver, trace_path=True, **curve)
+    beat = Heartbeat(lambda line: print(f"deto: {line}", file=sys.stderr, flush=True), "analysis")
+    result = analyze(scene, chi=chi, solver=args.solver, trace_path=True, callback=beat, **curve)
     disp, reaction = force_displacement(result)
     print(f"deto: {scene.name}, material {scene.material.potential}, solver {args.solver}: "
           f"{result.reason}, U_tot = {result.energy:.6e} kN·mm, reaction = {result.reaction:.6g} kN; "

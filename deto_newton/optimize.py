@@ -17,6 +17,7 @@ from solvers.result import EquilibriumResult
 from .analysis import analyze_problem, solver_settings, solver_spec
 from .checkpoint import OptimizationState, load_checkpoint, save_checkpoint
 from .filtering import SensitivityFilter
+from .heartbeat import Heartbeat
 from .oc import oc_update
 from .scene import Scene, equilibrium_problem, validate_design
 from .sensitivity import sensitivities
@@ -106,7 +107,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     ``warm_start=False`` solves every design from rest whatever the protocol; damped dynamics
     always restart from the undeformed state, as in the paper. ``callback(report)`` is called after every step with a
     :class:`OptimizationStep` (the history record, the analysed design and its equilibrium). With
-    ``checkpoint`` the state is saved atomically after every step; ``resume=True``
+    ``checkpoint`` the state is saved atomically after every step; with ``progress`` a line per step,
+    and inside an analysis that runs long a line every HEARTBEAT_SECONDS (:mod:`.heartbeat`); ``resume=True``
     continues from it and ends with exactly the history of an uninterrupted run
     (the timing columns aside).
 
@@ -148,6 +150,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         checkpoint.parent.mkdir(parents=True, exist_ok=True)  # a new run folder, as deto run makes one
     reporter = _progress_reporter(progress, steps_cap)
 
+    def beat(label: str) -> dict:  # a line every HEARTBEAT_SECONDS inside a long analysis
+        return {"callback": Heartbeat(reporter, label)} if progress else {}
+
     if resume and checkpoint is not None and checkpoint.exists():
         state = load_checkpoint(checkpoint, fingerprint)
     else:
@@ -162,7 +167,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         analysed_chi = state.chi
         problem = equilibrium_problem(scene, analysed_chi)
         result = analyze_problem(problem, scene, solver=spec.name, workspace=workspace,
-                                 **_warm(state, warm_start, protocol, opt.warm_path), **_step_options(solver_options))
+                                 **_warm(state, warm_start, protocol, opt.warm_path), **_step_options(solver_options),
+                                 **beat(f"step {state.step + 1}"))
         if not result.converged:
             retreated = _retreat(state, target_volume, opt, time.perf_counter() - t0)
             if retreated is None:
@@ -224,7 +230,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         final = analyze_problem(equilibrium_problem(scene, state.chi), scene, solver=spec.name, workspace=workspace,
                                 trace_path=protocol != "continuation",
                                 **_warm(state, warm_start, protocol, warm_path=False),
-                                **solver_options)
+                                **solver_options, **beat("the final design, from rest"))
     return OptimizationResult(
         chi=state.chi, history=state.history, equilibrium=final if final is not None else result,
         converged=converged, reason=reason,
