@@ -266,6 +266,16 @@ def _cold_paths():
             lambda **o: newton.solve(island, fallback=None, estimate_eigenvalue=False, **o))
 
 
+def _long_fall():
+    """tests/test_quasistatic.py's long fall: the quick paper plan's three_support_settlement lin
+    design (tests/data/settlement_lin_quick_design.npz) under weak material at 30 × 10, no fallback."""
+    from pathlib import Path
+
+    chi = np.load(Path(__file__).parents[1] / "tests" / "data" / "settlement_lin_quick_design.npz")["chi"]
+    scene = dn.load_case("three_support_settlement", material="weak", nelx=30, nely=10)
+    return lambda **o: dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False, **o)
+
+
 def _column_in_void():
     """tests/test_newton.py's island_problem(column_half_width=1): 40 × 14 weak, χ_min but a solid
     column two particles wide under the plate and a solid disc floating in the void."""
@@ -309,11 +319,12 @@ def _paper_materials() -> dict:
 
 def _cold_analyses():
     """(label, analyse(**Newton options)) of the cold paths the solver options are compared on: the
-    column in void, the uniform and the table's design of the main job, and every case's initial
-    design (χ = f) with each material the paper uses for it."""
+    column in void, the uniform and the table's design of the main job, the long fall of the quick
+    plan's settlement lin design under weak, and every case's initial design (χ = f) with each
+    material the paper uses for it."""
     table, uniform, column = _cold_paths()
     analyses = [("column in void", column), ("main job, uniform χ = 0.3", uniform),
-                ("main job, the table's design", table)]
+                ("main job, the table's design", table), ("settlement lin quick design, weak", _long_fall())]
     for name, materials in _paper_materials().items():
         analyses += [(f"{name} {material}, χ = f",
                       lambda case=dn.load_case(name, material=material), **o:

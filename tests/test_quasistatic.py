@@ -337,6 +337,21 @@ def test_damped_dynamics_results_carry_a_certificate_too():
     assert res.certificate.method in ("cholesky-shift", "ldlt")
 
 
+def test_a_crawling_increment_cut_by_leash_iterations_ends_in_the_same_state():
+    """leash_iterations: a leashed increment that has not converged in that many iterations is cut
+    in half, like one that left the branch. On the 45 × 15 scene above Newton crawls from the
+    predictor for up to tens of iterations before the leash stops it; cut after 8, the path ends in
+    the same state with the same snaps, in fewer iterations (474 against 588)."""
+    scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
+    plain = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=0)
+    cut = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=8)
+    assert cut.converged and cut.stable is True
+    np.testing.assert_allclose(cut.displacements, plain.displacements, rtol=0, atol=1e-9)
+    assert [(e.kind, round(e.load_factor, 6)) for e in cut.events] == [(e.kind, round(e.load_factor, 6))
+                                                                     for e in plain.events]
+    assert cut.iterations < 0.9 * plain.iterations
+
+
 def test_bad_path_options_are_named():
     problem = von_mises_truss()
     with pytest.raises(ValueError, match="protocol = 'quasi'"):
@@ -353,6 +368,8 @@ def test_bad_path_options_are_named():
         newton.solve(problem, warm_final_first="yes")
     with pytest.raises(ValueError, match="shift_cg"):
         newton.solve(problem, shift_cg=1)
+    with pytest.raises(ValueError, match="leash_iterations = -1"):
+        newton.solve(problem, leash_iterations=-1)
 
 
 @pytest.mark.parametrize("case, material", [("three_support_top", "weak"), ("three_support_settlement", "weak")])
