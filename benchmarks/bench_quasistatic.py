@@ -18,6 +18,7 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "ev
      .venv/bin/python benchmarks/bench_quasistatic.py leash-iterations [--values 8 12] [--option NAME=VALUE]
                                                                    # a leashed increment cut after this many
                                                                    # iterations (~5 min)
+     .venv/bin/python benchmarks/bench_quasistatic.py nudge-warm-final  # the option nudge_warm_final off and on
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -352,6 +353,28 @@ def nudge():
     _main_job_with("solver.newton.nudge_true_tangent", [False, True])
 
 
+def nudge_warm_final():
+    """The option nudge_warm_final off and on (the default): the stored warm last level of the main
+    job's OC step 8 (tests/data/main_job_step8_warm_final.npz), then the main job's optimisation."""
+    from pathlib import Path
+
+    from solvers.newton.options import NewtonOptions
+    from solvers.newton.quasistatic import path_levels
+
+    with np.load(Path(__file__).parents[1] / "tests" / "data" / "main_job_step8_warm_final.npz") as saved:
+        chi, final = saved["chi"], saved["warm_final"]
+    warm = np.full((len(path_levels(NewtonOptions().path_increment)), final.size), np.nan)
+    warm[-1] = final
+    scene = main_job_scene()
+    print(f"main job's OC step 8, its warm last level: {'nudge':>5} {'time s':>7} {'it':>4} {'fact.':>5} {'levels':>6}  U kN·mm")
+    for on in (False, True):
+        t0 = time.perf_counter()
+        res = dn.analyze(scene, chi=chi, warm_path=warm, estimate_eigenvalue=False, nudge_warm_final=on)
+        print(f"{'':>42}{'on' if on else 'off':>5} {time.perf_counter() - t0:7.2f} {res.iterations:4d} "
+              f"{res.factorisations:5d} {res.stats['levels_solved']:6d}  {res.energy:.12g}", flush=True)
+    _main_job_with("solver.newton.nudge_warm_final", [False, True])
+
+
 def leash(ratios):
     """Cold paths with ``abort_off_branch`` off (each increment converged, then tested for having
     left the branch) and on (the default: stopped once an iterate is LEASH_RATIO predictor steps
@@ -421,7 +444,7 @@ def _main_job_with(setting: str, values, options=None):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "trust",
-                                           "warm", "leash", "nudge", "leash-iterations"))
+                                           "warm", "leash", "nudge", "leash-iterations", "nudge-warm-final"))
     parser.add_argument("--rows", nargs="+", choices=[label for label in PROTOCOLS if label != "continuation"],
                         help="protocols: the rows besides continuation (default all)")
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
@@ -457,6 +480,8 @@ def main():
         nudge()
     elif args.part == "leash-iterations":
         leash_iterations(args.values, options)
+    elif args.part == "nudge-warm-final":
+        nudge_warm_final()
     else:
         rates(args.solvers, args.slow, args.figure)
 

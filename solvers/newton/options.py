@@ -60,8 +60,9 @@ class NewtonOptions:
     trust_steps: bool = False  # a step longer than the cap re-solved on K + σI instead (iteration._trust_step)
     shift_cg: bool = False  # CG on the unshifted tangent at every shifted factor (else only after L-BFGS: tangent.step)
     nudge_true_tangent: bool = False  # an indefinite true tangent retried as K + 1e-10·max K_ii·I first
-    # (tangent.Linearisation._factor_nudged; off by default until every paper run is measured with it)
+    # (tangent.Linearisation._factor_nudged; off by default: on falls over the plateau it crawls, README)
     retry_nudged: bool = True  # a solve that gives up is retried with nudge_true_tangent before the fallback
+    nudge_warm_final: bool = True  # nudge_true_tangent in a warm path's last-level attempt (warm_final_first)
     max_step_mm: float | None = None  # largest nodal step per iteration (None: half the shortest bond)
     armijo: float = 1e-4  # sufficient-decrease constant of the line search
     max_backtracks: int = 40
@@ -84,7 +85,7 @@ class NewtonOptions:
         require_optional_positive(self, "atol", "max_step_mm")
         require_fraction(self, "initial_projection", "raise_projection_below", "stall_energy")
         require_bool(self, "adaptive_increments", "clip_particles", "trust_steps", "shift_cg", "nudge_true_tangent",
-                     "retry_nudged")
+                     "retry_nudged", "nudge_warm_final")
         require(self, "min_increment", self.min_increment <= self.max_increment, "must be <= max_increment")
         require(self, "fallback", self.fallback in FALLBACKS, "is unknown; allowed: 'fire' or None")
         require(self, "protocol", self.protocol in PROTOCOLS, f"is unknown; allowed: {', '.join(PROTOCOLS)}")

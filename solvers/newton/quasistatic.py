@@ -138,6 +138,7 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
     ctx, problem, opts = session.ctx, session.problem, session.opts
     ctx.rtol = None
     start = warm_point(problem, ctx.model, warm[-1], float(levels[-1]))
+    nudge, ctx.lin.nudge = ctx.lin.nudge, ctx.lin.nudge or opts.nudge_warm_final
     try:
         _, point = _solve_at(session, [(float(levels[-1]), start.u)], float(levels[-1]), start,
                              ctx.counts.iterations + opts.level_iterations, opts.warm_iterations)
@@ -148,6 +149,8 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
         ctx.counts.failed(failure.reason)
         ctx.monitor.note(f"the last level's warm start failed ({failure.reason}): the whole path")
         return None, "failed"
+    finally:
+        ctx.lin.nudge = nudge
     certificate = session.certify_converged(point)
     if certificate.stable is not True:
         ctx.monitor.note("the last level's warm start is not certified stable: the whole warm path")

@@ -1,0 +1,46 @@
+"""``nudge_warm_final``: a warm path's last-level attempt converged with the nudged true tangent.
+
+The stored state is the main job's OC step 8 (tests/data/main_job_step8_warm_final.npz: the design
+it analyses and step 7's state at the full load, the only level step 7 solved; made by
+``dn.optimize(scene, max_steps=8, callback=steps.append)`` with ``steps[7].chi`` and
+``steps[6].equilibrium.stats["path_states"][-1]``). Grey material on the plateau leaves the true
+tangent's smallest eigenvalue at round-off, so its factorisation fails and the projection ladder
+removes the curvature Newton converges with: the last level takes 50 of its 60 warm_iterations,
+and a change of round-off in the steps before tips it over, into a whole path of 40 levels and 12
+snaps (README, "nudge_warm_final"). Nudged, the same state in a few iterations.
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import deto_newton as dn
+
+STATE = Path(__file__).parent / "data" / "main_job_step8_warm_final.npz"
+
+
+@pytest.fixture(scope="module")
+def step8():
+    with np.load(STATE) as saved:
+        chi, final = saved["chi"], saved["warm_final"]
+    warm = np.full((40, final.size), np.nan)  # the levels below the last were not solved by step 7
+    warm[-1] = final
+    scene = dn.load_case("three_support_top", material="weak")
+    kappa = dn.equilibrium_problem(scene, chi).kappa
+    return kappa / kappa.max(), lambda **o: dn.analyze(scene, chi=chi, warm_path=warm, estimate_eigenvalue=False, **o)
+
+
+def test_the_nudged_warm_last_level_reaches_the_same_state_in_a_few_iterations(step8):
+    weights, analyse = step8
+    ladder = analyse(nudge_warm_final=False)
+    nudged = analyse(nudge_warm_final=True)
+    for res in (ladder, nudged):
+        assert res.converged and res.stable is True
+        assert res.stats["levels_solved"] == 1 and res.stats["warm_start"] == "path, last level only"
+    assert nudged.stats["nudged_steps"] > 0 and ladder.stats["nudged_steps"] == 0
+    assert nudged.energy == pytest.approx(ladder.energy, rel=1e-10)
+    assert nudged.reaction == pytest.approx(ladder.reaction, rel=1e-10)
+    # the same state but for void and light-grey particles (χ ≤ 0.2) that float on the plateau at no
+    # cost (up to 0.2 mm apart): every bond's elongation agrees once weighted by its κ
+    assert np.max(weights * np.abs(nudged.elongations - ladder.elongations)) < 1e-10
+    assert ladder.iterations >= 30 and nudged.iterations <= 15
