@@ -347,9 +347,7 @@ def nudge():
             seconds = time.perf_counter() - t0
             off = off or res
             print(f"{label:>40} {'on' if on else 'off':>5} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} "
-                  f"{res.stats['nudged_steps']:6d} {len(res.events):5d}  {res.energy:.12g}  "
-                  f"{abs(res.energy / off.energy - 1):.1e} {abs(res.reaction / off.reaction - 1):.1e}  "
-                  f"{res.reason}, stable {res.stable}", flush=True)
+                  f"{res.stats['nudged_steps']:6d} {len(res.events):5d}  {_against(res, off)}", flush=True)
     _main_job_with("solver.newton.nudge_true_tangent", [False, True])
 
 
@@ -396,8 +394,7 @@ def leash(ratios):
             off = off or res
             left = res.stats["increment_failures"].get("left-branch", 0)
             print(f"{label:>40} {'off' if ratio is None else f'{ratio:g}':>6} {seconds:7.1f} {res.iterations:6d} "
-                  f"{left:11d} {len(res.events):5d}  {res.energy:.12g}  {abs(res.energy / off.energy - 1):.1e} "
-                  f"{abs(res.reaction / off.reaction - 1):.1e}  {res.reason}, stable {res.stable}", flush=True)
+                  f"{left:11d} {len(res.events):5d}  {_against(res, off)}", flush=True)
     quasistatic.LEASH_RATIO = default
 
 
@@ -417,9 +414,14 @@ def leash_iterations(values, options):
             base = base or res
             left = res.stats["increment_failures"].get("left-branch", 0)
             print(f"{label:>40} {value:5d} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} {left:11d} "
-                  f"{len(res.events):5d}  {res.energy:.12g}  {abs(res.energy / base.energy - 1):.1e} "
-                  f"{abs(res.reaction / base.reaction - 1):.1e}  {res.reason}, stable {res.stable}", flush=True)
+                  f"{len(res.events):5d}  {_against(res, base)}", flush=True)
     _main_job_with("solver.newton.leash_iterations", values, options)
+
+
+def _against(res, base) -> str:
+    """A cold path's U, the relative change of U and R against ``base``, its reason and stability."""
+    return (f"{res.energy:.12g}  {abs(res.energy / base.energy - 1):.1e} {abs(res.reaction / base.reaction - 1):.1e}  "
+            f"{res.reason}, stable {res.stable}")
 
 
 def _main_job_with(setting: str, values, options=None):
