@@ -24,6 +24,10 @@ def test_forced_fallback_matches_plain_newton(problem, reference):
     info = res.stats["fallback"]
     assert info["newton_reason"] == "max-iterations" and info["fire_steps"] > 0
     assert info["polish_reason"] == "converged"
+    # the nudged retry came first and gave up at the same budget: its first solve is on record
+    assert info["nudged_retry"]["first_reason"] == "max-iterations"
+    assert newton.solve(problem, protocol="continuation", max_iterations=2, retry_nudged=False,
+                        fallback_options={"rate": 1e-3}).stats["fallback"]["nudged_retry"] is None
     assert res.energy == pytest.approx(reference.energy, rel=1e-9)
     assert res.reaction == pytest.approx(reference.reaction, rel=1e-7)
     assert np.allclose(res.displacements, reference.displacements, atol=1e-9)

@@ -22,7 +22,8 @@ def solve_with_fallback(problem: EquilibriumProblem, opts: NewtonOptions, *, wor
     """Newton; if it stops without converging and ``opts.fallback == "fire"``, FIRE then Newton.
 
     The result then reads ``reason="converged-after-fallback"`` with ``stats["fallback"]`` (the
-    FIRE run's reason, steps and seconds, Newton's first reason), or the first reason followed
+    FIRE run's reason, steps and seconds, Newton's reason, and ``nudged_retry``: the first solve's
+    record where the nudged retry gave up too, else None), or the first reason followed
     by "(fallback failed)". Its counters add up all three solves (iterations: Newton's only).
     """
     first = newton_solve(problem, opts, workspace=workspace, trace_path=trace_path, **call)
@@ -53,7 +54,8 @@ def solve_with_fallback(problem: EquilibriumProblem, opts: NewtonOptions, *, wor
     record = {"newton_reason": first.reason, "newton_iterations": first.iterations,
               "newton_load_factor": first.stats.get("load_factor", 0.0), "fire_reason": dynamics.reason,
               "fire_steps": dynamics.iterations, "fire_seconds": dynamics.seconds,
-              "polish_reason": polished.reason, "seconds": time.perf_counter() - t0}
+              "polish_reason": polished.reason, "seconds": time.perf_counter() - t0,
+              "nudged_retry": first.stats.get("nudged_retry")}  # the first solve, where a nudged retry came between
     if not polished.converged:
         first.reason = f"{first.reason} (fallback failed)"
         chosen = first
