@@ -44,14 +44,26 @@ def three_support_top():
     return three_support_top_problem
 
 
-@pytest.fixture(scope="session")
-def settlement_weak_step30():
-    """(problem, scene, warm path) of the OC step that ended three_support_settlement weak's run at
-    commit 9ccbf10 (equilibrium-failed): its design and the previous design's state at the path's
-    last level (``tests/data/settlement_weak_step30.npz``; the levels below were not known: NaN)."""
-    with np.load(Path(__file__).parent / "data" / "settlement_weak_step30.npz") as saved:
-        chi, last_level = saved["chi"], saved["warm_last_level"]
-    problem, scene = case_problem("three_support_settlement", chi, material="weak")
-    warm = np.full((40, problem.n_dofs), np.nan)  # the path's 40 levels, only the last one known
+def _stored_warm_step(case_name: str, file: str, last_level_key: str):
+    """(problem, scene, warm path) of a stored OC step under weak material: its design and the previous
+    design's state at the path's last level (the warm path's 40 levels, the ones below not known: NaN)."""
+    with np.load(Path(__file__).parent / "data" / file) as saved:
+        chi, last_level = saved["chi"], saved[last_level_key]
+    problem, scene = case_problem(case_name, chi, material="weak")
+    warm = np.full((40, problem.n_dofs), np.nan)
     warm[-1] = last_level
     return problem, scene, warm
+
+
+@pytest.fixture(scope="session")
+def settlement_weak_step30():
+    """The OC step that ended three_support_settlement weak's run at commit 9ccbf10
+    (equilibrium-failed; ``tests/data/settlement_weak_step30.npz``): see :func:`_stored_warm_step`."""
+    return _stored_warm_step("three_support_settlement", "settlement_weak_step30.npz", "warm_last_level")
+
+
+@pytest.fixture(scope="session")
+def main_job_step8():
+    """The main job's OC step 8 and step 7's full-load state (``tests/data/main_job_step8_warm_final.npz``,
+    tests/test_warm_final_nudge.py): see :func:`_stored_warm_step`."""
+    return _stored_warm_step("three_support_top", "main_job_step8_warm_final.npz", "warm_final")

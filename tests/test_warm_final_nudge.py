@@ -9,31 +9,17 @@ removes the curvature Newton converges with: the last level takes 50 of its 60 w
 and a change of round-off in the steps before tips it over, into a whole path of 40 levels and 12
 snaps (README, "nudge_warm_final"). Nudged, the same state in a few iterations.
 """
-from pathlib import Path
-
 import numpy as np
 import pytest
 
-import deto_newton as dn
-
-STATE = Path(__file__).parent / "data" / "main_job_step8_warm_final.npz"
+from deto_newton.analysis import analyze_problem
 
 
-@pytest.fixture(scope="module")
-def step8():
-    with np.load(STATE) as saved:
-        chi, final = saved["chi"], saved["warm_final"]
-    warm = np.full((40, final.size), np.nan)  # the levels below the last were not solved by step 7
-    warm[-1] = final
-    scene = dn.load_case("three_support_top", material="weak")
-    kappa = dn.equilibrium_problem(scene, chi).kappa
-    return kappa / kappa.max(), lambda **o: dn.analyze(scene, chi=chi, warm_path=warm, estimate_eigenvalue=False, **o)
-
-
-def test_the_nudged_warm_last_level_reaches_the_same_state_in_a_few_iterations(step8):
-    weights, analyse = step8
-    ladder = analyse(nudge_warm_final=False)
-    nudged = analyse(nudge_warm_final=True)
+def test_the_nudged_warm_last_level_reaches_the_same_state_in_a_few_iterations(main_job_step8):
+    problem, scene, warm = main_job_step8
+    weights = problem.kappa / problem.kappa.max()
+    ladder, nudged = (analyze_problem(problem, scene, warm_path=warm, estimate_eigenvalue=False, nudge_warm_final=on)
+                      for on in (False, True))
     for res in (ladder, nudged):
         assert res.converged and res.stable is True
         assert res.stats["levels_solved"] == 1 and res.stats["warm_start"] == "path, last level only"
