@@ -403,8 +403,8 @@ def leash_iterations(values, options):
     max_increment_iterations) and at each of ``values``, then the main job's optimisation with each:
     the analyses of :func:`_cold_analyses`. ``options``: Newton options for every analysis and run."""
     values = [0, *[v for v in values if v != 0]]
-    print(f"{'analysis':>40} {'limit':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'left-branch':>11} {'snaps':>5}  "
-          f"U kN·mm, relative change of U and R against 0")
+    print(f"{'analysis':>40} {'limit':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'left-branch':>11} {'crawled':>7} "
+          f"{'snaps':>5}  U kN·mm, relative change of U and R against 0")
     for label, analyse in _cold_analyses():
         base = None
         for value in values:
@@ -412,9 +412,10 @@ def leash_iterations(values, options):
             res = analyse(leash_iterations=value, **options)
             seconds = time.perf_counter() - t0
             base = base or res
-            left = res.stats["increment_failures"].get("left-branch", 0)
-            print(f"{label:>40} {value:5d} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} {left:11d} "
-                  f"{len(res.events):5d}  {_against(res, base)}", flush=True)
+            failures = res.stats["increment_failures"]
+            print(f"{label:>40} {value:5d} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} "
+                  f"{failures.get('left-branch', 0):11d} {failures.get('crawled', 0):7d} {len(res.events):5d}  "
+                  f"{_against(res, base)}", flush=True)
     _main_job_with("solver.newton.leash_iterations", values, options)
 
 

@@ -437,10 +437,12 @@ def test_a_nudged_true_tangent_reaches_the_same_column_state_in_fewer_iterations
     """The option nudge_true_tangent (solvers.newton.tangent._factor_nudged) on the buckling column:
     the same two events and end state as the projection ladder's at increment 0.0125, in about half
     the iterations. (At the default increment 0.025 it misses the column's small second fold and
-    ends 9e-9 higher in U: one reason the option is off by default.)"""
+    ends 9e-9 higher in U: one reason the option is off by default.) Both without leash_iterations,
+    whose cuts of crawling increments take the ladder's spare iterations too (636 against 645)."""
     island, _ = island_problem(three_support_top, 1.0, 0.0)
-    ladder = newton.solve(island, fallback=None, path_increment=0.0125)
-    nudged = newton.solve(island, fallback=None, path_increment=0.0125, nudge_true_tangent=True)
+    ladder = newton.solve(island, fallback=None, path_increment=0.0125, leash_iterations=0)
+    nudged = newton.solve(island, fallback=None, path_increment=0.0125, nudge_true_tangent=True,
+                          leash_iterations=0)
     assert ladder.converged and nudged.converged and nudged.stable is True
     assert len(nudged.events) == len(ladder.events) == 2
     assert nudged.energy == pytest.approx(ladder.energy, rel=1e-9)

@@ -145,15 +145,20 @@ def test_a_long_fall_over_the_plateau_is_settled_by_cg_on_the_unshifted_tangent(
     the shifted (mechanism) tangent crawled and L-BFGS ran out of evaluations: on an AMD EPYC
     machine at commit 14d3b9e the path stopped there (min-increment at 0.225, after 213 s in the
     quick plan). With the shifted factor preconditioning CG on the unshifted tangent
-    (tangent.Linearisation.step) it reaches the full load, certified stable."""
+    (tangent.Linearisation.step) it reaches the full load, certified stable: shown without
+    leash_iterations, with which the path cuts the crawling increments before any shifted step and
+    ends in the same state."""
     from pathlib import Path
 
     chi = np.load(Path(__file__).parent / "data" / "settlement_lin_quick_design.npz")["chi"]
     scene = dn.load_case("three_support_settlement", material="weak", nelx=30, nely=10)
-    res = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False)
+    res = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False, leash_iterations=0)
     assert res.converged and res.stats["load_factor"] == 1.0 and res.stable is True
     assert res.stats["shift_cg_iterations"] > 0 and res.stats["shifted_steps"] > 0
     assert abs(res.events[0].load_factor - 0.243) <= 2e-3 and res.events[0].energy_released > 0
+    cut = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False)  # leash_iterations 12
+    assert cut.converged and cut.stable is True and cut.stats["increment_failures"].get("crawled", 0) > 0
+    assert cut.energy == pytest.approx(res.energy, rel=1e-9) and cut.reaction == pytest.approx(res.reaction, rel=1e-9)
 
 
 def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
@@ -350,6 +355,20 @@ def test_a_crawling_increment_cut_by_leash_iterations_ends_in_the_same_state():
     assert [(e.kind, round(e.load_factor, 6)) for e in cut.events] == [(e.kind, round(e.load_factor, 6))
                                                                      for e in plain.events]
     assert cut.iterations < 0.9 * plain.iterations
+
+
+def test_each_cut_for_leash_iterations_doubles_the_allowance_for_the_rest_of_the_path():
+    """Where increments converge slowly on their branch a fixed allowance would cut every one of
+    them in half down to locate_tolerance (doubly_fixed_beam weak, OC step 10: 113 s and still
+    at λ 0.55 against 36.5 s without the cuts; benchmarks/README.md). Doubled at each cut, an
+    allowance of 1 iteration is cut at most 8 times (1, 2, ..., 128 < max_increment_iterations)
+    and the path ends in the same state."""
+    scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
+    plain = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=0)
+    cut = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=1)
+    assert cut.converged and cut.stable is True
+    assert 1 <= cut.stats["increment_failures"]["crawled"] <= 8
+    np.testing.assert_allclose(cut.displacements, plain.displacements, rtol=0, atol=1e-9)
 
 
 def test_bad_path_options_are_named():

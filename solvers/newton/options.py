@@ -30,7 +30,7 @@ class NewtonOptions:
     path_increment: float = 0.025  # largest load increment of the path (the grid of load levels)
     locate_tolerance: float = 1e-3  # Δλ to which a loss of stability is located
     abort_off_branch: bool = True  # stop a path increment once an iterate has left the branch (quasistatic._solve_at)
-    leash_iterations: int = 0  # > 0: ... or once it has taken this many iterations unconverged; then it is halved
+    leash_iterations: int = 12  # > 0: ... or once it has taken this many iterations unconverged (doubled per cut)
     warm_final_first: bool = True  # a warm path tries its last level first (quasistatic._final_from_warm)
     level_iterations: int = 2000  # Newton iterations per load level of the path (sub-increments included)
     snap_iterations: int = 200  # Newton iterations to settle after a snap (then L-BFGS, then as many again)

@@ -32,7 +32,8 @@ is stopped as soon as an iterate is LEASH_RATIO predictor steps from the predict
 ("left-branch"), rather than converged into the state it would be discarded for: 19–32 % fewer
 iterations on the main job's cold paths, the same states (``bench_quasistatic.py leash``). With
 ``leash_iterations`` such an increment is also stopped once it has taken that many iterations
-unconverged: Newton crawling from the predictor, cut in half like one that left the branch.
+unconverged: Newton crawling from the predictor, cut in half like one that left the branch; each
+such cut doubles the allowance for the rest of the path (:class:`_CrawlAllowance`).
 Where the branch is left within that tolerance the structure falls along the unstable mode at
 the predictor (:func:`_leave`), which makes the outcome at a symmetric bifurcation independent
 of round-off.
@@ -87,6 +88,7 @@ def follow_path(session: Session, warm_path=None):
     certificate = None
     warm_failures = 0  # consecutive levels whose warm start failed
     warm_levels = 0  # levels started from the warm path
+    allowance = _CrawlAllowance(opts.leash_iterations)
     if warm is not None and opts.warm_final_first and not session.path:
         final, outcome = _final_from_warm(session, levels, warm)
         if final is not None:
@@ -105,7 +107,7 @@ def follow_path(session: Session, warm_path=None):
             warm_u = warm[k] if warm is not None and np.isfinite(warm[k]).all() else None  # NaN: not known
             warm_levels += warm_u is not None
             lam, point, certificate, history, warm_failed = _advance(session, lam, point, history, float(target),
-                                                                     warm_u, events, weights)
+                                                                     warm_u, events, weights, allowance)
         except Failure as failure:
             reason = "min-increment" if failure.reason not in ("max-iterations", "callback") else failure.reason
             return session.finish(point.u, False, reason, lam, certificate=certificate, protocol="path",
@@ -186,34 +188,45 @@ def _solve_at(session: Session, history, lam: float, start: Point | None, budget
               iterations: int | None = None, leash=None) -> Point:
     """Newton at load factor ``lam`` from ``start`` (or the predictor from ``history``), at most
     ``iterations`` (default max_increment_iterations). ``leash``: (κ weights, the last converged
-    point) to stop with Failure("left-branch") as soon as an iterate is farther from the predictor
-    than LEASH_RATIO times the predictor's own step, in the measure of :func:`_jumped`'s first
-    test, which the converged point would then fail."""
+    point, iteration allowance or 0) to stop with Failure("left-branch") as soon as an iterate is
+    farther from the predictor than LEASH_RATIO times the predictor's own step, in the measure of
+    :func:`_jumped`'s first test, which the converged point would then fail, and with
+    Failure("crawled") once it has taken the allowance's iterations unconverged."""
     ctx = session.ctx
     ctx.counts.increment_attempts += 1
     if start is None:
         start = predict(ctx, history, lam)
     ctx.iteration_limit = budget_end
     iterations = iterations or session.opts.max_increment_iterations
-    short = None  # a leashed increment's own iteration allowance (leash_iterations), if it is the tighter
+    short = None  # a leashed increment's own iteration allowance, if it is the tighter
     if leash is not None:
-        weights, previous = leash
+        weights, previous, allowance = leash
         reach = LEASH_RATIO * _weighted_move(weights, start, previous)
         ctx.leash = lambda point: _weighted_move(weights, point, start) > reach
-        if 0 < session.opts.leash_iterations < iterations:
-            short = iterations = session.opts.leash_iterations
+        if 0 < allowance < iterations:
+            short = iterations = allowance
     try:
         point, _ = iterate(ctx, start, lam, ctx.counts.increment_attempts, iterations)
     except Failure as failure:
         if short is not None and failure.reason == "max-increment-iterations":
-            raise Failure("left-branch", f"not converged in leash_iterations = {short}") from None
+            raise Failure("crawled", f"not converged in {short} iterations (leash_iterations)") from None
         raise
     finally:
         ctx.leash = None
     return start, point
 
 
-def _advance(session: Session, lam: float, point: Point, history, target: float, warm_u, events, weights):
+class _CrawlAllowance:
+    """The iterations a leashed increment may take unconverged (``leash_iterations``; 0: no
+    limit), doubled at each increment cut for it, for the rest of the path: where the path crawls
+    on its branch (every increment slow to converge) it is cut a few times, not at every level."""
+
+    def __init__(self, iterations: int):
+        self.iterations = iterations
+
+
+def _advance(session: Session, lam: float, point: Point, history, target: float, warm_u, events, weights,
+             allowance: _CrawlAllowance):
     """From the stable state ``point`` at ``lam`` to the load level ``target``:
     (target, stable point there, its certificate, predictor history, did the warm start fail?).
 
@@ -234,7 +247,7 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             start = warm_point(session.problem, ctx.model, warm_u, trial_lam)
             session.extras["warm_start"] = "path"
         leashed = opts.abort_off_branch and start is None and step > opts.locate_tolerance
-        leash = (weights, point) if leashed else None
+        leash = (weights, point, allowance.iterations) if leashed else None
         try:
             predicted, trial = _solve_at(session, history, trial_lam, start, budget_end,
                                          opts.warm_iterations if start is not None else None, leash)
@@ -243,7 +256,9 @@ def _advance(session: Session, lam: float, point: Point, history, target: float,
             if failure.reason in ("max-iterations", "callback"):
                 raise
             ctx.counts.failed(failure.reason)
-            if failure.reason == "left-branch":  # what _jumped would find once it converged: a smaller increment
+            if failure.reason in ("left-branch", "crawled"):  # what _jumped would find once it converged: halve
+                if failure.reason == "crawled":
+                    allowance.iterations *= 2
                 step *= 0.5
                 continue
             ctx.monitor.note(f"load factor {trial_lam:.4f} from {lam:.4f} failed ({failure})")
