@@ -399,9 +399,10 @@ def leash(ratios):
 
 
 def leash_iterations(values, options):
-    """Cold paths with the option leash_iterations at 0 (the default: a leashed increment runs up to
-    max_increment_iterations) and at each of ``values``, then the main job's optimisation with each:
-    the analyses of :func:`_cold_analyses`. ``options``: Newton options for every analysis and run."""
+    """Cold paths with the option leash_iterations at 0 (a leashed increment runs up to
+    max_increment_iterations) and at each of ``values`` (the default is 12), then the main job's
+    optimisation with each: the analyses of :func:`_cold_analyses`. ``options``: Newton options for
+    every analysis and run."""
     values = [0, *[v for v in values if v != 0]]
     print(f"{'analysis':>40} {'limit':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'left-branch':>11} {'crawled':>7} "
           f"{'snaps':>5}  U kN·mm, relative change of U and R against 0")
