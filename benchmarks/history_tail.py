@@ -1,8 +1,9 @@
 """How an OC run ended, from its checkpoint's history: the ranges over its last steps of U_tot,
 max change and held particles, the snaps per step, and the steps from which its limits adapted
 and its sensitivities were averaged (the README's tables of the runs that do not converge); and
-from its last design: how many particles are grey (0.1 < χ < 0.9) and how many the last update
-moves by 0.05 or more.
+from its last design: how many particles are grey (0.1 < χ < 0.9), how many the last update
+moves by 0.05 or more, and of those it moves by 0.005 or more how many turn back against the
+update before (the checkpoint's ``kept``: a cycle turns particles back, a creep does not).
 
 Run: .venv/bin/python benchmarks/history_tail.py CHECKPOINT [CHECKPOINT ...] [--last 30]
 """
@@ -26,7 +27,9 @@ def main():
         data = np.load(path)
         history = json.loads(str(data["history"]))
         chi = data["chi"]
-        moved = np.abs(chi - data["analysed_chi"]) >= 0.05 if "analysed_chi" in data else np.zeros(chi.shape, bool)
+        change = np.abs(chi - data["analysed_chi"]) if "analysed_chi" in data else np.zeros(chi.shape)
+        moved, moving = change >= 0.05, change >= 0.005
+        turned = moving & (data["kept"] < 0) if "kept" in data and data["kept"].shape == chi.shape else None
         tail = history[-args.last:]
 
         def span(column, fmt):
@@ -38,7 +41,9 @@ def main():
               f"U_tot {span('objective', '{:.4g}')} kN·mm, max change {span('max_change', '{:.3f}')}, "
               f"held {span('held', '{:d}')}, snaps {span('snaps', '{:d}')}; last U_tot {history[-1]['objective']:.6g}; "
               f"{np.count_nonzero((chi > 0.1) & (chi < 0.9))} of {chi.size} particles grey, "
-              f"{np.count_nonzero(moved)} moved by 0.05 or more (median χ {np.median(chi[moved]) if moved.any() else 0:.2f})")
+              f"{np.count_nonzero(moved)} moved by 0.05 or more (median χ {np.median(chi[moved]) if moved.any() else 0:.2f}); "
+              f"{np.count_nonzero(moving)} by 0.005 or more, "
+              f"{'?' if turned is None else np.count_nonzero(turned)} of them turned back")
 
 
 if __name__ == "__main__":
