@@ -67,9 +67,9 @@ def protocols(labels=None):
     """``labels``: the rows of PROTOCOLS to run (default all; "continuation" always, the ratios' base)."""
     scene = main_job_scene()
     print(f"main job ({scene.lattice.n_particles} particles, weak): the optimisation with each protocol")
-    print(f"{'protocol':>13} {'steps':>6} {'reason':>10} {'time s':>8} {'U_final kN·mm':>15} {'R kN':>9} "
+    print(f"{'protocol':>13} {'steps':>6} {'reason':>10} {'time s':>8} {'fact.':>6} {'U_final kN·mm':>15} {'R kN':>9} "
           f"{'stable':>6} {'snaps':>5} {'fallback':>8} {'slowest step':>22}")
-    times = {}
+    times, factorisations = {}, {}
     for label, (protocol, warm_path, options) in PROTOCOLS.items():
         if labels and label not in labels and label != "continuation":
             continue
@@ -80,11 +80,15 @@ def protocols(labels=None):
         k = int(np.argmax(seconds))
         slowest = f"{k + 1}: {seconds[k]:.2f} s, {opt.history[k]['iterations']} it"
         fallback = sum("fallback" in str(r["protocol"]) for r in opt.history)
-        print(f"{label:>13} {len(opt.history):>6} {opt.reason:>10} {times[label]:8.1f} {eq.energy:15.9f} "
+        factorisations[label] = sum(r["factorisations"] for r in opt.history) + eq.factorisations  # the final's too
+        print(f"{label:>13} {len(opt.history):>6} {opt.reason:>10} {times[label]:8.1f} {factorisations[label]:6d} "
+              f"{eq.energy:15.9f} "
               f"{eq.reaction:9.5f} {str(eq.stable):>6} {sum(r['snaps'] for r in opt.history):>5} {fallback:>8} "
               f"{slowest:>22}", flush=True)
-    print("time / continuation: " + ", ".join(f"{label} {seconds / times['continuation']:.1f}"
-                                               for label, seconds in times.items() if label != "continuation"))
+    others = [label for label in times if label != "continuation"]
+    print("time / continuation: " + ", ".join(f"{label} {times[label] / times['continuation']:.1f}" for label in others))
+    print("factorisations / continuation's (the machine's timing aside): "
+          + ", ".join(f"{label} {factorisations[label] / factorisations['continuation']:.1f}" for label in others))
 
 
 def convergence_table(label: str, analyse, increments) -> None:
