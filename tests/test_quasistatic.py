@@ -346,7 +346,8 @@ def test_a_crawling_increment_cut_by_leash_iterations_ends_in_the_same_state():
     """leash_iterations: a leashed increment that has not converged in that many iterations is cut
     in half, like one that left the branch. On the 45 × 15 scene above Newton crawls from the
     predictor for up to tens of iterations before the leash stops it; cut after 8, the path ends in
-    the same state with the same snaps, in fewer iterations (474 against 588)."""
+    the same state with the same snaps, in fewer iterations (512 against 588; 474 with the allowance
+    fixed at 8, before it doubled at each cut)."""
     scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
     plain = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=0)
     cut = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=8)
