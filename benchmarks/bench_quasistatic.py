@@ -19,6 +19,8 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "ev
                                                                    # a leashed increment cut after this many
                                                                    # iterations (~5 min)
      .venv/bin/python benchmarks/bench_quasistatic.py nudge-warm-final  # the option nudge_warm_final off and on
+     .venv/bin/python benchmarks/bench_quasistatic.py option --name NAME --at VALUE [VALUE ...] [--option NAME=VALUE]
+                                                                   # any Newton option on the cold paths and the main job
 "increments", "rates" and "settings" use the table's design of issue 10: the main job's final design under the
 continuation protocol (made here in ~3 s), weak, u = 0.4 mm. ``increments --design FILE`` (an .npz with a
 ``chi`` array: a run's design.npz or an optimisation's checkpoint.npz, whose ``chi`` is the design it
@@ -27,6 +29,7 @@ analyses next) tables that design of the main job's scene instead, down to incre
 from __future__ import annotations
 
 import argparse
+import ast
 import time
 
 import numpy as np
@@ -405,23 +408,28 @@ def leash(ratios):
 def leash_iterations(values, options):
     """Cold paths with the option leash_iterations at 0 (a leashed increment runs up to
     max_increment_iterations) and at each of ``values`` (the default is 12), then the main job's
-    optimisation with each: the analyses of :func:`_cold_analyses`. ``options``: Newton options for
-    every analysis and run."""
-    values = [0, *[v for v in values if v != 0]]
-    print(f"{'analysis':>40} {'limit':>5} {'time s':>7} {'it':>6} {'fact.':>6} {'left-branch':>11} {'crawled':>7} "
-          f"{'snaps':>5}  U kN·mm, relative change of U and R against 0")
+    optimisation with each: :func:`option_rows`."""
+    option_rows("leash_iterations", [0, *[v for v in values if v != 0]], options)
+
+
+def option_rows(name: str, values, options):
+    """The cold paths of :func:`_cold_analyses` with the Newton option ``name`` at each of
+    ``values`` (the first is the base the changes are measured against), then the main job's
+    optimisation with each. ``options``: Newton options for every analysis and run."""
+    print(f"{'analysis':>40} {name:>16} {'time s':>7} {'it':>6} {'fact.':>6} {'accepted':>8} {'left-branch':>11} "
+          f"{'crawled':>7} {'snaps':>5}  U kN·mm, relative change of U and R against {values[0]}")
     for label, analyse in _cold_analyses():
         base = None
         for value in values:
             t0 = time.perf_counter()
-            res = analyse(leash_iterations=value, **options)
+            res = analyse(**{name: value}, **options)
             seconds = time.perf_counter() - t0
             base = base or res
             failures = res.stats["increment_failures"]
-            print(f"{label:>40} {value:5d} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} "
-                  f"{failures.get('left-branch', 0):11d} {failures.get('crawled', 0):7d} {len(res.events):5d}  "
-                  f"{_against(res, base)}", flush=True)
-    _main_job_with("solver.newton.leash_iterations", values, options)
+            print(f"{label:>40} {str(value):>16} {seconds:7.1f} {res.iterations:6d} {res.factorisations:6d} "
+                  f"{res.stats.get('accepted_solves', 0):8d} {failures.get('left-branch', 0):11d} "
+                  f"{failures.get('crawled', 0):7d} {len(res.events):5d}  {_against(res, base)}", flush=True)
+    _main_job_with(f"solver.newton.{name}", values, options)
 
 
 def _against(res, base) -> str:
@@ -452,7 +460,8 @@ def _main_job_with(setting: str, values, options=None):
 def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("part", choices=("protocols", "increments", "rates", "settings", "shifts", "trust",
-                                           "warm", "leash", "nudge", "leash-iterations", "nudge-warm-final"))
+                                           "warm", "leash", "nudge", "leash-iterations", "nudge-warm-final",
+                                           "option"))
     parser.add_argument("--rows", nargs="+", choices=[label for label in PROTOCOLS if label != "continuation"],
                         help="protocols: the rows besides continuation (default all)")
     parser.add_argument("--solvers", nargs="+", default=["fire", "quickmin"], choices=["fire", "quickmin"],
@@ -467,7 +476,10 @@ def main():
     parser.add_argument("--values", type=int, nargs="+", default=[8, 12],
                         help="leash-iterations: the option's values to run besides 0 (the default)")
     parser.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
-                        help="shifts, leash-iterations: a Newton option for every analysis (a Python literal)")
+                        help="shifts, leash-iterations, option: a Newton option for every analysis (a Python literal)")
+    parser.add_argument("--name", help="option: the Newton option to compare")
+    parser.add_argument("--at", nargs="+", metavar="VALUE",
+                        help="option: its values (Python literals), the first the base")
     args = parser.parse_args()
     options = literal_assignments(args.option)
     if args.part == "protocols":
@@ -490,6 +502,10 @@ def main():
         leash_iterations(args.values, options)
     elif args.part == "nudge-warm-final":
         nudge_warm_final()
+    elif args.part == "option":
+        if not args.name or not args.at:
+            parser.error("option needs --name NAME and --at VALUE [VALUE ...]")
+        option_rows(args.name, [ast.literal_eval(v) for v in args.at], options)
     else:
         rates(args.solvers, args.slow, args.figure)
 
