@@ -342,14 +342,20 @@ def test_damped_dynamics_results_carry_a_certificate_too():
     assert res.certificate.method in ("cholesky-shift", "ldlt")
 
 
-def test_a_crawling_increment_cut_by_leash_iterations_ends_in_the_same_state():
+@pytest.fixture(scope="module")
+def uncut_45x15():
+    """(scene, path) of the 45 × 15 scene above, uniform χ = 0.3, without leash_iterations."""
+    scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
+    return scene, dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=0)
+
+
+def test_a_crawling_increment_cut_by_leash_iterations_ends_in_the_same_state(uncut_45x15):
     """leash_iterations: a leashed increment that has not converged in that many iterations is cut
     in half, like one that left the branch. On the 45 × 15 scene above Newton crawls from the
     predictor for up to tens of iterations before the leash stops it; cut after 8, the path ends in
     the same state with the same snaps, in fewer iterations (512 against 588; 474 with the allowance
     fixed at 8, before it doubled at each cut)."""
-    scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
-    plain = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=0)
+    scene, plain = uncut_45x15
     cut = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=8)
     assert cut.converged and cut.stable is True
     np.testing.assert_allclose(cut.displacements, plain.displacements, rtol=0, atol=1e-9)
@@ -358,14 +364,13 @@ def test_a_crawling_increment_cut_by_leash_iterations_ends_in_the_same_state():
     assert cut.iterations < 0.9 * plain.iterations
 
 
-def test_each_cut_for_leash_iterations_doubles_the_allowance_for_the_rest_of_the_path():
+def test_each_cut_for_leash_iterations_doubles_the_allowance_for_the_rest_of_the_path(uncut_45x15):
     """Where increments converge slowly on their branch a fixed allowance would cut every one of
     them in half down to locate_tolerance (doubly_fixed_beam weak, OC step 10: 113 s and still
     at λ 0.55 against 36.5 s without the cuts; benchmarks/README.md). Doubled at each cut, an
     allowance of 1 iteration is cut at most 8 times (1, 2, ..., 128 < max_increment_iterations)
     and the path ends in the same state."""
-    scene = dn.load_case("three_support_top", material="weak", nelx=45, nely=15)
-    plain = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=0)
+    scene, plain = uncut_45x15
     cut = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=1)
     assert cut.converged and cut.stable is True
     assert 1 <= cut.stats["increment_failures"]["crawled"] <= 8
