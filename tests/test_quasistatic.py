@@ -146,19 +146,24 @@ def test_a_long_fall_over_the_plateau_is_settled_by_cg_on_the_unshifted_tangent(
     machine at commit 14d3b9e the path stopped there (min-increment at 0.225, after 213 s in the
     quick plan). With the shifted factor preconditioning CG on the unshifted tangent
     (tangent.Linearisation.step) it reaches the full load, certified stable: shown without
-    leash_iterations, with which the path cuts the crawling increments before any shifted step and
-    ends in the same state."""
+    leash_iterations and with acceptable_rtol 1e-9 (the default 1e-8 accepts the crawl before any
+    shifted step, as the leash cuts it: both end in the same state)."""
     from pathlib import Path
 
     chi = np.load(Path(__file__).parent / "data" / "settlement_lin_quick_design.npz")["chi"]
     scene = dn.load_case("three_support_settlement", material="weak", nelx=30, nely=10)
-    res = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False, leash_iterations=0)
+    res = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False, leash_iterations=0,
+                     acceptable_rtol=1e-9)
     assert res.converged and res.stats["load_factor"] == 1.0 and res.stable is True
     assert res.stats["shift_cg_iterations"] > 0 and res.stats["shifted_steps"] > 0
     assert abs(res.events[0].load_factor - 0.243) <= 2e-3 and res.events[0].energy_released > 0
-    cut = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False)  # leash_iterations 12
+    cut = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False, acceptable_rtol=1e-9)
     assert cut.converged and cut.stable is True and cut.stats["increment_failures"].get("crawled", 0) > 0
-    assert cut.energy == pytest.approx(res.energy, rel=1e-9) and cut.reaction == pytest.approx(res.reaction, rel=1e-9)
+    default = dn.analyze(scene, chi=chi, fallback=None, estimate_eigenvalue=False)
+    assert default.converged and default.stable is True and default.stats["shift_cg_iterations"] == 0
+    for other in (cut, default):
+        assert other.energy == pytest.approx(res.energy, rel=1e-9)
+        assert other.reaction == pytest.approx(res.reaction, rel=1e-9)
 
 
 def test_a_path_solve_is_repeatable_and_its_warm_path_reproduces_it():
@@ -354,14 +359,18 @@ def test_a_crawling_increment_cut_by_leash_iterations_ends_in_the_same_state(unc
     in half, like one that left the branch. On the 45 × 15 scene above Newton crawls from the
     predictor for up to tens of iterations before the leash stops it; cut after 8, the path ends in
     the same state with the same snaps, in fewer iterations (512 against 588; 474 with the allowance
-    fixed at 8, before it doubled at each cut)."""
+    fixed at 8, before it doubled at each cut; 505 against 552 at acceptable_rtol 1e-8). The snaps
+    are located to locate_tolerance from differently split increments, so the same loss of
+    stability can end in neighbouring brackets (the second at λ 0.601562 against 0.603125 at
+    acceptable_rtol 1e-8): within twice the tolerance."""
     scene, plain = uncut_45x15
     cut = dn.analyze(scene, chi=0.3, estimate_eigenvalue=False, leash_iterations=8)
     assert cut.converged and cut.stable is True
     np.testing.assert_allclose(cut.displacements, plain.displacements, rtol=0, atol=1e-9)
-    assert [(e.kind, round(e.load_factor, 6)) for e in cut.events] == [(e.kind, round(e.load_factor, 6))
-                                                                     for e in plain.events]
-    assert cut.iterations < 0.9 * plain.iterations
+    assert [e.kind for e in cut.events] == [e.kind for e in plain.events]
+    tolerance = newton.NewtonOptions().locate_tolerance
+    assert all(abs(c.load_factor - p.load_factor) <= 2 * tolerance for c, p in zip(cut.events, plain.events))
+    assert cut.stats["increment_failures"]["crawled"] > 0 and cut.iterations < 0.95 * plain.iterations
 
 
 def test_each_cut_for_leash_iterations_doubles_the_allowance_for_the_rest_of_the_path(uncut_45x15):

@@ -5,14 +5,16 @@ it analyses and step 7's state at the full load, the only level step 7 solved; m
 ``dn.optimize(scene, max_steps=8, callback=steps.append)`` with ``steps[7].chi`` and
 ``steps[6].equilibrium.stats["path_states"][-1]``). Grey material on the plateau leaves the true
 tangent's smallest eigenvalue at round-off, so its factorisation fails and the projection ladder
-removes the curvature Newton converges with: the last level takes 50 of its 60 warm_iterations,
-and a change of round-off in the steps before tips it over, into a whole path of 40 levels and 12
-snaps (README, "nudge_warm_final"). Nudged, the same state in a few iterations.
+removes the curvature Newton converges with: at acceptable_rtol 1e-9 the last level took 50 of its
+60 warm_iterations, and a change of round-off in the steps before tipped it over, into a whole path
+of 40 levels and 12 snaps (README, "nudge_warm_final"); at the default 1e-8 the crawl is accepted
+after 23 (at 1.2e-9 of the force scale). Nudged, the same state in 9 iterations, converged to rtol.
 """
 import numpy as np
 import pytest
 
 from deto_newton.analysis import analyze_problem
+from solvers.newton import NewtonOptions
 
 
 def test_the_nudged_warm_last_level_reaches_the_same_state_in_a_few_iterations(main_job_step8):
@@ -29,4 +31,6 @@ def test_the_nudged_warm_last_level_reaches_the_same_state_in_a_few_iterations(m
     # the same state but for void and light-grey particles (χ ≤ 0.2) that float on the plateau at no
     # cost (up to 0.2 mm apart): every bond's elongation agrees once weighted by its κ
     assert np.max(weights * np.abs(nudged.elongations - ladder.elongations)) < 1e-10
-    assert ladder.iterations >= 30 and nudged.iterations <= 15
+    rtol = NewtonOptions().rtol  # the nudged level converges; the ladder's crawl is accepted above rtol
+    assert nudged.stats["relative_residual"] <= rtol < ladder.stats["relative_residual"]
+    assert ladder.iterations >= 2 * nudged.iterations and nudged.iterations <= 15
