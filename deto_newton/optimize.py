@@ -143,6 +143,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
     steps_cap = opt.max_steps if max_steps is None else int(max_steps)
     lattice = scene.lattice
     target_volume = opt.f * lattice.n_particles
+    maximise = len(scene.forces) == 0  # imposed displacements: the stiffest design stores the most energy
     design_filter = SensitivityFilter.from_lattice(lattice, opt.r_min, opt.beta) if opt.filter else None
     fingerprint = _fingerprint(scene, spec.name, solver_options)
     checkpoint = Path(checkpoint) if checkpoint is not None else None
@@ -187,7 +188,8 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         averaged = opt.average_sensitivities and _has_oscillated(state)
         if averaged:
             s_hat = 0.5 * (s_hat + state.s_hat)
-        move = _next_move(state.history, opt.move)
+        cap = _move_cap(state.history, opt, maximise)
+        move = _next_move(state.history, cap)
         alpha = _next_alpha(state.history, opt.alpha)
         new_chi, _ = oc_update(state.chi, s_hat, target_volume, alpha=alpha, move=move, chi_min=opt.chi_min)
         oscillating = _reverses(new_chi - state.chi, state, move)
@@ -203,8 +205,9 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         change = float(np.max(np.abs(new_chi - state.chi)))
         undamped = _undamped_change(state.chi, s_hat, target_volume, opt, limits, alpha, change)
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
-        held = _held(new_chi - state.chi, state, limits, opt.move)
-        record.update(move=move, alpha=alpha, retreats=0, oscillating=oscillating, undamped_change=undamped,
+        held = _held(new_chi - state.chi, state, limits, cap)
+        record.update(move=move, move_cap=cap, alpha=alpha, retreats=0, oscillating=oscillating,
+                      undamped_change=undamped,
                       averaged=averaged,
                       narrowed=0 if move_scale is None else int(np.count_nonzero(move_scale < 1.0)),
                       held=held, min_move=float(np.min(limits)))
@@ -257,7 +260,47 @@ def _stop_reason(history: list[dict], opt) -> str | None:
         return "converged"
     if _objective_settled(history, opt.objective_tol):
         return "objective-settled"
+    if last.get("move_cap", np.inf) < opt.tol and not last.get("retreats"):
+        return "stagnated"
     return None
+
+
+def _move_cap(history: list[dict], opt, maximise: bool) -> float:
+    """The run's move limit for the next update: ``optimization.move``, halved each time the
+    objective has stagnated (:func:`_stagnated`) over ``optimization.stagnation_window`` steps."""
+    cap = float(history[-1].get("move_cap", opt.move)) if history else float(opt.move)
+    window = int(opt.stagnation_window)
+    return 0.5 * cap if window and _stagnated(history, window, opt.objective_tol, maximise) else cap
+
+
+def _stagnated(history: list[dict], window: int, rtol: float, maximise: bool) -> bool:
+    """Has a run whose move limits adapted stopped improving: is the best U_tot of its last
+    ``window`` steps, all at the present move cap and none redone by a retreat, no better than
+    the best of the ``window`` before by more than ``rtol`` of it (higher is better under imposed
+    displacements, ``maximise``; lower under forces)?
+
+    Where designs sit on a snap boundary the objective jumps with the branch the structure
+    settles on, and the sensitivities with it; such a run climbs, then wanders in a band for as
+    long as it runs (three_support_settlement weak_c: U_tot 0.79–1.03 kN·mm from step 280 to 425
+    with every update at the move limit; benchmarks/README.md). Halving the move limit there and
+    again after each further ``window`` without progress ends it: once the cap is below
+    ``optimization.tol`` every particle moves less than the paper's convergence test allows
+    (:func:`_stop_reason`, "stagnated")."""
+    if len(history) < 2 * window:
+        return False
+    recent, before = history[-window:], history[-2 * window:-window]
+    cap = recent[-1].get("move_cap")
+    if any(r.get("move_cap") != cap or r.get("retreats") for r in recent):
+        return False
+    if not all(r.get("narrowed") for r in recent + before):
+        return False
+    best_recent, best_before = (_best([r["objective"] for r in rows], maximise) for rows in (recent, before))
+    margin = rtol * abs(best_before)
+    return best_recent <= best_before + margin if maximise else best_recent >= best_before - margin
+
+
+def _best(objectives: list[float], maximise: bool) -> float:
+    return max(objectives) if maximise else min(objectives)
 
 
 def _objective_settled(history: list[dict], rtol: float) -> bool:

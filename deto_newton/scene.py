@@ -20,7 +20,10 @@ TOML schema (every key but the marked ones has a default)::
                     shrink where χ turns back),
                     objective_tol = 1e-3 (once the limits adapted: also converged when U_tot stays
                     within this relative band over 10 steps; 0: off), average_sensitivities = true
-                    (once the design oscillates, each update's sensitivities averaged with the last)
+                    (once the design oscillates, each update's sensitivities averaged with the last),
+                    stagnation_window = 10 (once the limits adapted: the move limit halves when the
+                    best U_tot of this many steps is no better than the best of as many before, by
+                    objective_tol; the run stops, "stagnated", once it is below tol; 0: off)
     [physics]       geometric_nonlinearity = true, mass_mg = 1.0,
                     grounding = false | true (1e-6·k0 kN/mm) | a stiffness in kN/mm on every free DOF
     [output]        thermo = [["x", 12], ["Fy", 40]]   (quantity x | y | Fx | Fy, particle id) recorded
@@ -94,7 +97,7 @@ SHORTCUTS = {  # load_case / with_overrides keyword -> dotted TOML key
     "diameter": "lattice.diameter_mm", "diameter_mm": "lattice.diameter_mm",
     **{k: f"optimization.{k}" for k in ("f", "p", "chi_min", "move", "tol", "max_steps", "r_min", "beta",
                                         "alpha", "filter", "warm_path", "adapt_move", "objective_tol",
-                                        "average_sensitivities")},
+                                        "average_sensitivities", "stagnation_window")},
     "geometric_nonlinearity": "physics.geometric_nonlinearity", "grounding": "physics.grounding",
     "mass_mg": "physics.mass_mg",
     "solver": "solver.name", "name": "name", "description": "description",
@@ -138,6 +141,10 @@ class OptimizationSettings:
     # from the first oscillating update on, each update uses the mean of its filtered sensitivities
     # and the last update's (BESO's history averaging, Huang & Xie 2007; optimize.py)
     average_sensitivities: bool = True
+    # a run whose move limits adapted and whose best U_tot over this many steps is no better (by
+    # objective_tol) than over as many before has stagnated: its move limit halves, and once that is
+    # below tol the run stops ("stagnated": optimize._stagnated); 0 turns it off
+    stagnation_window: int = 10
 
 
 @dataclass(frozen=True)

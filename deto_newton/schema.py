@@ -60,6 +60,7 @@ SCHEMA: dict[str, dict[str, _Key]] = {
         "warm_path": _Key("bool", True),
         "adapt_move": _Key("bool", True),
         "average_sensitivities": _Key("bool", True),
+        "stagnation_window": _Key("int", 10, valid=lambda v: v >= 0, reason="must be an integer >= 0"),
         "objective_tol": _Key("float", 1e-3, valid=lambda v: 0 <= v < 1, reason="is outside [0, 1)"),
         "initial_chi": _Key("float", None),  # checked against chi_min below
     },

@@ -116,8 +116,10 @@ def cycling_weak_c():
     sensitivities not averaged) the run is still at max_steps 150 with max changes 0.03-0.06 (U 0.17914 kN·mm); its objective jumps as designs
     snap into other states. With adapt_move it converged in 64 steps (U 0.179236 kN·mm) when the
     limits adapted from the first update on, in 81 steps from the first oscillation on (the rule: U 0.179239),
-    in 66 with the sensitivities averaged from then on too (U 0.179263, bench_oscillation.py)."""
-    scene = dn.load_case("three_support_settlement", material="weak_c", nelx=24, nely=8)
+    in 66 with the sensitivities averaged from then on too (U 0.179263, bench_oscillation.py). Shown
+    without the stagnation rule, which halves the move limit at step 33 and so ends the run sooner,
+    objective-settled at step 38 (U 0.180758; tests/test_stagnation.py)."""
+    scene = dn.load_case("three_support_settlement", material="weak_c", nelx=24, nely=8, stagnation_window=0)
     return scene, dn.optimize(scene, progress=False, max_steps=150)
 
 

@@ -52,7 +52,7 @@ class PaperPlan:
 
 PLANS = {
     "full": PaperPlan("full", {}, None, "the cases at their own size (DESIGN.md), OC runs to convergence or "
-                                        "max_steps = 200"),
+                                        "the case's max_steps (200; three_support_settlement 400)"),
     "quick": PaperPlan("quick", {TOP: (30, 10), SETTLEMENT: (30, 10), BEAM: (30, 11)}, 8,
                        "lattices of 30 × 10 (beam 30 × 11) and 8 OC steps: the machinery and the qualitative "
                        "comparisons, not the paper's numbers"),
