@@ -4,7 +4,9 @@ run stops, "stagnated" (issue 12, item 4: designs on a snap boundary wander for 
 from types import SimpleNamespace
 
 import numpy as np
+import pytest
 
+import deto_newton as dn
 from deto_newton.optimize import _move_cap, _stagnated, _stop_reason
 
 
@@ -50,8 +52,6 @@ def test_a_wandering_run_halves_its_move_limit_and_stops_stagnated():
     rule (stagnation_window = 0) it moves at up to the full limit to max_steps 200 (U_tot 0.364–0.427
     kN·mm over its last 30 steps). With it the limit halves five times and the run stops,
     stagnated, after about 90 steps."""
-    import deto_newton as dn
-
     scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=20, nely=7)
     opt = scene.optimization
     result = dn.optimize(scene, progress=False, max_steps=150)
@@ -66,3 +66,8 @@ def test_a_wandering_run_halves_its_move_limit_and_stops_stagnated():
     assert result.history[-1]["max_change"] < opt.tol
     assert all(abs(r["volume_fraction"] - opt.f) < 1e-9 for r in result.history)
     assert result.equilibrium.converged and result.equilibrium.stable is True
+
+
+def test_a_bad_stagnation_window_is_named():
+    with pytest.raises(ValueError, match=r"stagnation_window = -1 .* must be an integer >= 0"):
+        dn.load_case("cantilever", stagnation_window=-1)
