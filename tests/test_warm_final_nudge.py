@@ -34,3 +34,22 @@ def test_the_nudged_warm_last_level_reaches_the_same_state_in_a_few_iterations(m
     rtol = NewtonOptions().rtol  # the nudged level converges; the ladder's crawl is accepted above rtol
     assert nudged.stats["relative_residual"] <= rtol < ladder.stats["relative_residual"]
     assert ladder.iterations >= 2 * nudged.iterations and nudged.iterations <= 15
+
+
+def test_the_last_level_attempt_has_its_own_budget(main_job_step8):
+    """``warm_final_iterations`` (not ``warm_iterations``) bounds the last-level attempt: the ladder needs
+    23 iterations there, so with warm_iterations 5 the last level alone still gives the answer, and with
+    warm_final_iterations 5 the attempt fails and the whole path follows (from rest: the step's
+    warm path knows only its last level)."""
+    problem, scene, warm = main_job_step8
+    options = dict(warm_path=warm, estimate_eigenvalue=False, nudge_warm_final=False)
+    default = analyze_problem(problem, scene, **options)
+    tight_warm = analyze_problem(problem, scene, warm_iterations=5, **options)
+    assert default.iterations > 5 and default.stats["levels_solved"] == 1
+    assert tight_warm.stats["warm_start"] == "path, last level only"
+    assert tight_warm.energy == default.energy and tight_warm.iterations == default.iterations
+    whole = analyze_problem(problem, scene, warm_final_iterations=5, **options)
+    assert whole.converged and whole.stable is True
+    assert whole.stats["levels_solved"] == 40 and whole.stats["warm_start"] == "path, last level failed: from rest"
+    with pytest.raises(ValueError, match="warm_final_iterations = 0 must be an integer >= 1"):
+        NewtonOptions(warm_final_iterations=0)

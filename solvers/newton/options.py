@@ -46,6 +46,7 @@ class NewtonOptions:
     acceptable_iterations: int = 10  # ... is accepted (iteration.iterate; 0: never, rtol or fail)
     max_iterations: int = 500  # continuation: Newton iterations in total, over all increments
     warm_iterations: int = 60  # a warm start that has not converged in this many iterations restarts cold
+    warm_final_iterations: int = 60  # Newton iterations of a warm path's last-level attempt (warm_final_first)
     max_increment_iterations: int = 150  # Newton iterations per increment before it is cut
     stall_iterations: int = 0  # > 0: cut an increment whose residual has not dropped 10 % in this many ...
     stall_energy: float = 1e-3  # ... while Π dropped less than this fraction of the energy scale
@@ -78,8 +79,8 @@ class NewtonOptions:
     def __post_init__(self):
         require_positive(self, "rtol", "etol", "acceptable_rtol", "min_increment", "max_increment",
                          "initial_increment", "grow", "armijo", "reuse_below", "expand_ratio", "max_expansion")
-        require_count(self, "max_iterations", "warm_iterations", "max_increment_iterations", "easy_iterations",
-                      "max_backtracks", "max_reuse")
+        require_count(self, "max_iterations", "warm_iterations", "warm_final_iterations", "max_increment_iterations",
+                      "easy_iterations", "max_backtracks", "max_reuse")
         require_count(self, "stall_iterations", "escape_saddles", "acceptable_iterations", "leash_iterations",
                       minimum=0)
         require_optional_positive(self, "atol", "max_step_mm")

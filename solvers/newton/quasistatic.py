@@ -133,7 +133,10 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
     A warm level starts from the neighbour's state at that level whatever the levels below it
     gave, so where the last level's warm start converges and is certified stable the full warm
     path ends in that same state (unless warm levels below fail in a row, WARM_FAILURES, and the
-    path drops the warm start). The levels below are returned as NaN (not solved for this
+    path drops the warm start). The attempt has ``warm_final_iterations`` Newton iterations (60,
+    as a warm level's ``warm_iterations``): more make large beams cheaper but let the optimiser sit
+    on states its designs' own paths never reach (benchmarks/README.md, "warm_final_iterations").
+    The levels below are returned as NaN (not solved for this
     design): a later design that needs its whole path loads them from its own states rather than
     from a design several steps old.
     """
@@ -143,7 +146,7 @@ def _final_from_warm(session: Session, levels: np.ndarray, warm: np.ndarray):
     nudge, ctx.lin.nudge = ctx.lin.nudge, ctx.lin.nudge or opts.nudge_warm_final
     try:
         _, point = _solve_at(session, [(float(levels[-1]), start.u)], float(levels[-1]), start,
-                             ctx.counts.iterations + opts.level_iterations, opts.warm_iterations)
+                             ctx.counts.iterations + opts.level_iterations, opts.warm_final_iterations)
     except Failure as failure:
         ctx.lin.invalidate()
         if failure.reason == "callback":
