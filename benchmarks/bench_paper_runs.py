@@ -26,9 +26,9 @@ from _cases import literal_assignments
 
 RUNS = [("three_support_top", m) for m in ("lin", "weak")] + [
     (case, m) for case in ("three_support_settlement", "doubly_fixed_beam") for m in ("lin", "weak", "weak_c", "weak_t")]
-COLUMNS = ("case", "material", "protocol", "steps", "reason", "U", "reaction", "load_factor", "stable",
+COLUMNS = ("case", "material", "protocol", "steps", "reason", "U", "last_step_U", "reaction", "load_factor", "stable",
            "snaps", "impure_steps", "retreats", "wall_s", "slowest_step", "slowest_s", "slowest_iterations")
-HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "reaction (kN)", "λ reached", "stable",
+HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "last step's U_tot", "reaction (kN)", "λ reached", "stable",
           "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
 
 
@@ -51,6 +51,7 @@ def run(case: str, material: str, out: Path, max_steps: int | None, protocol: st
     return {
         "case": case, "material": material, "protocol": pure + (" (cold)" if cold else ""), "steps": len(history), "reason": opt.reason,
         "U": eq.energy if eq is not None else None, "reaction": eq.reaction if eq is not None else None,
+        "last_step_U": history[-1]["energy"] if history else None,  # the state the last sensitivities came from
         "load_factor": float(eq.stats.get("load_factor", 1.0 if eq.converged else 0.0)) if eq is not None else None,
         "stable": eq.stable if eq is not None else None,
         "snaps": sum(int(r.get("snaps") or 0) for r in history),
@@ -69,7 +70,9 @@ def cells(row: dict) -> list[str]:
     slow = "–" if row["slowest_step"] in (None, "") else \
         f"{row['slowest_step']}, {row['slowest_s']:.1f}, {row['slowest_iterations']}"
     reason = row["reason"] + (f" at step {row['steps'] + 1}" if row["reason"] == "equilibrium-failed" else "")
-    return [row["case"], row["material"], row["protocol"], str(row["steps"]), reason, f(row["U"], ".6g"),
+    last = row.get("last_step_U")  # rows written before the column existed have none
+    last = f(float(last), ".6g") if last not in (None, "") else "–"
+    return [row["case"], row["material"], row["protocol"], str(row["steps"]), reason, f(row["U"], ".6g"), last,
             f(row["reaction"], ".5g"), f(row["load_factor"], ".4g"), str(row["stable"]), str(row["snaps"]),
             str(row["impure_steps"]), str(row.get("retreats", "–")), f(row["wall_s"], ".1f"), slow]
 

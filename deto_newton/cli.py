@@ -22,8 +22,8 @@ from .optimize import optimize
 from .output import read_design_npz
 from .plots import plot_force_displacement
 from .potentials import potential_names
-from .run_output import (PATH_POINTS, fallback_steps, force_displacement, last_level_steps, write_run,
-                         write_step_dump)
+from .run_output import (LAST_STEP_GAP_NOTE, PATH_POINTS, fallback_steps, force_displacement, last_level_steps,
+                         last_step_gap, write_run, write_step_dump)
 from .scene import load_case
 from . import paper, study, sweep
 
@@ -35,6 +35,15 @@ def _warm_text(opt) -> str:
     alone = last_level_steps(opt.history)
     return (f"; OC steps warm-started on the previous design's path levels ({alone} of {len(opt.history)} "
             f"by their last level alone), the final design loaded from rest")
+
+
+def _gap_text(opt) -> str:
+    """"; the last OC step's state ..." when its U_tot is more than LAST_STEP_GAP_NOTE from the final design's."""
+    gap = last_step_gap(opt)
+    if gap is None or gap["relative_to_final"] is None or abs(gap["relative_to_final"]) <= LAST_STEP_GAP_NOTE:
+        return ""
+    return (f"; the last OC step's state had U_tot {gap['energy_kN_mm']:.6e} kN·mm, "
+            f"{gap['relative_to_final']:+.1%} against the final design's (summary.json: last_step)")
 
 
 def _fallback_text(opt) -> str:
@@ -105,7 +114,7 @@ def _cmd_run(args) -> int:
     eq = opt.equilibrium
     print(f"deto: {state} after {len(opt.history)} steps in {opt.seconds:.1f} s; "
           f"U_tot = {eq.energy:.6e} kN·mm, reaction {eq.reaction:.4g} kN; {describe_equilibrium(eq)}"
-          f"{_warm_text(opt)}{_fallback_text(opt)}")
+          f"{_warm_text(opt)}{_gap_text(opt)}{_fallback_text(opt)}")
     print(f"deto: figures in {out}: " + ", ".join(Path(files[k]).name for k in files if k.endswith("_png")))
     return 0 if opt.reason != "equilibrium-failed" else 1
 

@@ -14,6 +14,7 @@ from .stresses import particle_volume, virial_stress, von_mises
 
 
 PATH_POINTS = 21  # load factors 0, 0.05, ..., 1 of a traced force–displacement curve
+LAST_STEP_GAP_NOTE = 0.01  # |last OC step's U_tot − the final U| / |final U| above which the CLI says so
 
 
 def design_stresses(scene: Scene, result) -> tuple[np.ndarray, np.ndarray]:
@@ -72,6 +73,20 @@ def last_level_steps(history) -> int:
     return sum(int(row.get("levels") or 0) == 1 for row in history)
 
 
+def last_step_gap(opt: OptimizationResult) -> dict | None:
+    """The last OC step's U_tot against the final design's equilibrium: {"energy_kN_mm",
+    "relative_to_final"}, None without a step or a final energy.
+
+    The step's state is the one the optimiser's sensitivities came from (warm-started, of the
+    design one update before the final one); the final design is loaded from rest. Far apart,
+    the steps tracked states their designs' own paths do not reach (README, "The optimiser's warm
+    path")."""
+    if not opt.history or opt.equilibrium is None:
+        return None
+    last, final = float(opt.history[-1]["energy"]), float(opt.equilibrium.energy)
+    return {"energy_kN_mm": last, "relative_to_final": (last - final) / abs(final) if final else None}
+
+
 def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str, options: dict) -> dict:
     """Write summary.json, history.csv, design.npz, dump.final.txt and PNG figures; return their paths."""
     out_dir = Path(out_dir)
@@ -109,6 +124,7 @@ def write_run(out_dir: Path, scene: Scene, opt: OptimizationResult, solver: str,
         "steps_last_level_only": last_level_steps(opt.history),
         "fallback_steps": fallback_steps(opt.history),
         "retried_steps": retried_steps(opt.history),
+        "last_step": last_step_gap(opt),
         "final": {
             "energy_kN_mm": eq.energy,
             "reaction_kN": eq.reaction,

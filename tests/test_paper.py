@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from deto_newton.cli import main
+from deto_newton.output import read_history_csv
 from deto_newton.paper import PLANS, paper_tasks
 from deto_newton.paper.findings import Results, grid_findings, top_findings
 from deto_newton.paper.metrics import Curve
@@ -166,6 +167,9 @@ def test_quick_paper_report_states_every_finding_and_case(quick_paper):
     rows = [line for line in report.splitlines() if line.startswith("| Sec.")]
     assert len(rows) == 21 and all(any(v in row for v in ("**reproduced**", "**not reproduced**",
                                                           "**cannot tell**")) for row in rows)
+    run = next(line for line in report.splitlines() if line.startswith("| three_support_settlement-weak_c |"))
+    last = read_history_csv(quick_paper / "three_support_settlement-weak_c" / "history.csv")[-1]["energy"]
+    assert run.split(" | ")[4] == f"{float(last):.5g}"  # the last OC step's U_tot, beside the final design's
     for name in ("three_support_top-history.png", "doubly_fixed_beam-weak_t-design.png",
                  "designs/three_support_settlement-weak_c.png", "findings.csv", "three_support_top-grid.csv"):
         assert (quick_paper / "report" / name).is_file(), name

@@ -3,9 +3,13 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
+from types import SimpleNamespace
 
-from deto_newton.cli import main
+import numpy as np
+import pytest
+
+from deto_newton.cli import _gap_text, main
+from deto_newton.run_output import last_step_gap
 from deto_newton.output import read_design_npz, read_history_csv
 
 
@@ -41,6 +45,24 @@ def test_summary_curve_and_design_report_the_same_certified_path_state(tmp_path,
     assert all(row["stable"] in (True, "True") and float(row["load_factor"]) == 1.0 for row in history)
     assert final["residual_criterion"] == "relative-residual" and final["relative_residual"] <= 1e-10
     assert [int(row["accepted"]) for row in history] == [0] * 3 and "accepted at" not in last_line
+    # the state the last step's sensitivities came from, against the reported one
+    gap = summary["last_step"]
+    assert gap["energy_kN_mm"] == float(history[-1]["energy"])
+    assert gap["relative_to_final"] == pytest.approx((gap["energy_kN_mm"] - final["energy_kN_mm"]) / final["energy_kN_mm"])
+    assert ("the last OC step's state had U_tot" in last_line) == (abs(gap["relative_to_final"]) > 0.01)
+
+
+def test_a_last_step_far_from_the_final_state_is_named_in_the_last_line():
+    """three_support_settlement weak_c with warm_final_iterations 400 settled at a last warm U_tot
+    of 1.507 kN·mm on a design whose own path gives 0.234 (benchmarks/README.md)."""
+    def result(last, final):
+        return SimpleNamespace(history=[{"energy": 0.1}, {"energy": last}], equilibrium=SimpleNamespace(energy=final))
+
+    assert _gap_text(result(1.50714, 0.234172)) == ("; the last OC step's state had U_tot 1.507140e+00 kN·mm, "
+                                                    "+543.6% against the final design's (summary.json: last_step)")
+    assert _gap_text(result(1.3722476740779188, 1.3722480604798508)) == ""  # the main job: 3e-7
+    assert last_step_gap(result(0.99, 1.0))["relative_to_final"] == pytest.approx(-0.01)
+    assert last_step_gap(SimpleNamespace(history=[], equilibrium=None)) is None
 
 
 def test_a_step_the_fire_fallback_finished_is_named_in_the_last_line_and_summary(tmp_path, capsys):

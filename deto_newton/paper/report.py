@@ -156,14 +156,17 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
     lines = [f"## {case} ({where})", "",
              f"{scene.lattice.nelx} × {scene.lattice.nely} lattice ({scene.n_particles} particles), "
              f"f = {scene.optimization.f}.", "",
-             "| run | OC steps | ended | U_tot (kN·mm) | reaction (kN) | stable | snaps on the final path "
-             "| mass above the centre support | mass in the outer halves | mirror asymmetry mean abs(Δχ) "
-             "| solid peak von Mises (MPa) | time (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "U_tot is the final design's, from rest; the last OC step's is the state its sensitivities came from "
+             "(warm-started, the design one update before).", "",
+             "| run | OC steps | ended | U_tot (kN·mm) | the last OC step's U_tot | reaction (kN) | stable "
+             "| snaps on the final path | mass above the centre support | mass in the outer halves "
+             "| mirror asymmetry mean abs(Δχ) | solid peak von Mises (MPa) | time (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     histories = []
     for run in (r for r in results.runs.values() if r.case == case):
         rec = run.record
-        lines.append(f"| {run.name} | {rec['steps']} | {rec['reason']} | {rec['energy_kN_mm']:.5g} | "
+        last = f"{float(run.history[-1]['energy']):.5g}" if run.history else "–"
+        lines.append(f"| {run.name} | {rec['steps']} | {rec['reason']} | {rec['energy_kN_mm']:.5g} | {last} | "
                      f"{rec['reaction_kN']:.4g} | {rec['stable']} | {rec['snaps']} | "
                      f"{central_share(scene, run.chi):.1%} | {outer_share(scene, run.chi):.1%} | "
                      f"{mirror_asymmetry(scene, run.chi):.3f} | "
