@@ -12,7 +12,8 @@ Run: .venv/bin/python benchmarks/bench_quasistatic.py protocols [--rows path "ev
      .venv/bin/python benchmarks/bench_quasistatic.py shifts [--option NAME=VALUE]  # a mechanism's shift:
                                                                    # partial against full projection, and shift_cg
      .venv/bin/python benchmarks/bench_quasistatic.py trust         # trust_steps: K + σI against clipped (~5 min)
-     .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6]  # the warm-started steps against each design's path from rest
+     .venv/bin/python benchmarks/bench_quasistatic.py warm [--steps 6] [--case C --material M]
+                                   # the warm-started steps against each design's path from rest
      .venv/bin/python benchmarks/bench_quasistatic.py leash [--ratios 2 4 8]  # abort_off_branch: increments stopped once off the branch (~3 min per ratio)
      .venv/bin/python benchmarks/bench_quasistatic.py nudge         # the option nudge_true_tangent off and on
      .venv/bin/python benchmarks/bench_quasistatic.py leash-iterations [--values 8 12] [--option NAME=VALUE]
@@ -298,15 +299,16 @@ def _column_in_void():
     return problem.with_kappa(bond_penalty(chi, lat.bonds, scene.optimization.p))
 
 
-def warm(steps: int):
-    """The main job's first OC steps: each design's state as the optimiser reports it (its path
-    warm-started level by level from the previous design's states) against the same design's
-    path from rest (the definition), with the time of each."""
-    scene = main_job_scene()
+def warm(steps: int, case: str | None, material: str | None):
+    """The first OC steps of the main job (or ``case`` under ``material``): each design's state as the
+    optimiser reports it (its path warm-started from the previous design's states) against the
+    same design's path from rest (the definition), with the time of each."""
+    scene = main_job_scene() if case is None else dn.load_case(case, material=material)
     reported = []
     dn.optimize(scene, progress=False, max_steps=steps,
                 callback=lambda report: reported.append((report.chi.copy(), report.equilibrium)))
-    print(f"main job, first {steps} OC steps: the optimiser's warm path against each design's path from rest")
+    print(f"{scene.name} {scene.material.potential}, first {steps} OC steps: the optimiser's warm path against "
+          f"each design's path from rest")
     print(f"{'step':>4} {'U warm kN·mm':>14} {'snaps':>5} {'s':>6} {'U from rest':>14} {'snaps':>5} {'s':>6} "
           f"{'rel. difference':>15}")
     for step, (chi, result) in enumerate(reported, start=1):
@@ -471,6 +473,8 @@ def main():
     parser.add_argument("--design", help="increments: an .npz with a chi array to table instead (see above)")
     parser.add_argument("--increments", type=float, nargs="+", help="increments: the path increments to table")
     parser.add_argument("--steps", type=int, default=6, help="warm: OC steps of the main job")
+    parser.add_argument("--case", help="warm: another case than the main job's (with --material)")
+    parser.add_argument("--material", default="weak", help="warm: the material of --case (default weak)")
     parser.add_argument("--ratios", type=float, nargs="+", default=[4.0],
                         help="leash: values of solvers.newton.quasistatic.LEASH_RATIO to run (default 4, the default)")
     parser.add_argument("--values", type=int, nargs="+", default=[8, 12],
@@ -493,7 +497,7 @@ def main():
     elif args.part == "trust":
         trust()
     elif args.part == "warm":
-        warm(args.steps)
+        warm(args.steps, args.case, args.material)
     elif args.part == "leash":
         leash(args.ratios)
     elif args.part == "nudge":
