@@ -26,10 +26,8 @@ from _cases import literal_assignments
 
 RUNS = [("three_support_top", m) for m in ("lin", "weak")] + [
     (case, m) for case in ("three_support_settlement", "doubly_fixed_beam") for m in ("lin", "weak", "weak_c", "weak_t")]
-COLUMNS = ("case", "material", "protocol", "steps", "reason", "U", "last_step_U", "reaction", "load_factor", "stable",
-           "snaps", "impure_steps", "retreats", "wall_s", "slowest_step", "slowest_s", "slowest_iterations")
-HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "last step's U_tot", "reaction (kN)", "λ reached", "stable",
-          "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
+HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "last step's U_tot", "reaction (kN)",
+          "λ reached", "stable", "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
 
 
 def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None, cold: bool,
