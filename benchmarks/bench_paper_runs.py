@@ -68,9 +68,8 @@ def cells(row: dict) -> list[str]:
     slow = "–" if row["slowest_step"] in (None, "") else \
         f"{row['slowest_step']}, {row['slowest_s']:.1f}, {row['slowest_iterations']}"
     reason = row["reason"] + (f" at step {row['steps'] + 1}" if row["reason"] == "equilibrium-failed" else "")
-    last = row.get("last_step_U")  # rows written before the column existed have none
-    last = f(float(last), ".6g") if last not in (None, "") else "–"
-    return [row["case"], row["material"], row["protocol"], str(row["steps"]), reason, f(row["U"], ".6g"), last,
+    return [row["case"], row["material"], row["protocol"], str(row["steps"]), reason, f(row["U"], ".6g"),
+            f(row.get("last_step_U"), ".6g"),  # rows written before the column existed have none
             f(row["reaction"], ".5g"), f(row["load_factor"], ".4g"), str(row["stable"]), str(row["snaps"]),
             str(row["impure_steps"]), str(row.get("retreats", "–")), f(row["wall_s"], ".1f"), slow]
 

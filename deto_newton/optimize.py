@@ -207,8 +207,7 @@ def optimize(scene: Scene, solver: str = "newton", callback: Callable[[dict], No
         record = _step_record(scene, problem.applied_forces, state.step + 1, result, new_chi, change, time.perf_counter() - t0)
         held = _held(new_chi - state.chi, state, limits, cap)
         record.update(move=move, move_cap=cap, alpha=alpha, retreats=0, oscillating=oscillating,
-                      undamped_change=undamped,
-                      averaged=averaged,
+                      undamped_change=undamped, averaged=averaged,
                       narrowed=0 if move_scale is None else int(np.count_nonzero(move_scale < 1.0)),
                       held=held, min_move=float(np.min(limits)))
         kept = None if state.analysed_chi is None else _direction_kept(new_chi - state.chi, state)
