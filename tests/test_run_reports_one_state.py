@@ -117,3 +117,14 @@ def test_a_linear_run_does_not_say_its_steps_were_warm(tmp_path, capsys):
     assert "warm-started" not in last_line and "linear" in last_line
     assert json.loads((out / "summary.json").read_text())["steps_warm_path"] is False
     assert [row["protocol"] for row in read_history_csv(out / "history.csv")] == ["linear"] * 2
+
+
+@pytest.mark.parametrize("case", ["three_support_settlement", "doubly_fixed_beam"])
+def test_the_settlement_and_beam_cases_load_every_design_from_rest(tmp_path, capsys, case):
+    """Their case files set warm_path = false: every OC step solves its design's whole path from rest
+    (warm, a step's last level alone would be its one level; README, "The optimiser's warm path")."""
+    out, last_line = _run(tmp_path, capsys, "weak_c", 20, 8, 2, case=case)
+    assert "warm-started" not in last_line and "path, certified stable" in last_line
+    assert json.loads((out / "summary.json").read_text())["steps_warm_path"] is False
+    levels = [int(row["levels"]) for row in read_history_csv(out / "history.csv")]
+    assert len(levels) == 2 and min(levels) > 1
