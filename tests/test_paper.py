@@ -161,6 +161,9 @@ def test_quick_paper_report_states_every_finding_and_case(quick_paper):
     report = (quick_paper / "report" / "report.md").read_text()
     assert "92 of 92 tasks finished" in report and "## The geometry the paper's text leaves open" in report
     assert "| 18 |" in report and "| 60 × 20 |" in report
+    seconds = sorted(float(row["seconds"]) for row in read_history_csv(quick_paper / "sweep.csv"))
+    assert f"add up to {sum(seconds):,.0f} s of one core" in report  # the wall time a sweep needs, from its tasks
+    assert f"at least {max(sum(seconds) / 2, seconds[-1]) / 60:.0f} min of wall" in report
     for section in ("## Findings", "## three_support_top", "## three_support_settlement", "## doubly_fixed_beam"):
         assert section in report
     assert "*paper 53.5*" in report and "*paper 7.83*" in report

@@ -77,6 +77,7 @@ def write_report(root: Path, plan: PaperPlan, tasks, records, command: str, seco
              "Every equilibrium is the end of the quasi-static path (DESIGN.md), certified stable unless a table says "
              "otherwise; the paper's figures came from damped dynamics at a finite ramp rate.", ""]
     lines += _task_status(tasks, records)
+    lines += _task_times(records)
     lines += ["## Findings", "", "| paper | claim | verdict | evidence |", "|---|---|---|---|"]
     lines += [f"| {f.source} | {f.claim} | **{f.verdict}** | {f.evidence} |" for f in findings]
     counts = {v: sum(f.verdict == v for f in findings) for v in ("reproduced", "not reproduced", "cannot tell")}
@@ -149,6 +150,19 @@ def _task_status(tasks, records) -> list[str]:
     lines = [f"{len(tasks) - len(unfinished)} of {len(tasks)} tasks finished."]
     lines += [f"- **{t.name}: {r['status']}**: {r.get('error')}" for t, r in unfinished]
     return lines + [""]
+
+
+def _task_times(records, longest: int = 3) -> list[str]:
+    """What the tasks cost in one core's time (each task's own record), and the least wall time
+    that implies on two workers."""
+    timed = sorted(((r["seconds"], r["name"]) for r in records if r.get("seconds") is not None), reverse=True)
+    if not timed:
+        return []
+    total_s = sum(s for s, _ in timed)
+    slowest = ", ".join(f"{name} {s:,.0f} s" for s, name in timed[:longest])
+    return [f"The tasks' own times add up to {total_s:,.0f} s of one core (a task resumed from its checkpoint "
+            f"counts its last invocation only); the longest: {slowest}. On two workers that is at least "
+            f"{max(total_s / 2, timed[0][0]) / 60:.0f} min of wall however the tasks are ordered.", ""]
 
 
 def _case_section(out: Path, results: Results, case: str, materials, where: str) -> list[str]:
