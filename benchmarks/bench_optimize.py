@@ -4,7 +4,10 @@ same run.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_optimize.py [--case three_support_top]
      [--material weak] [--nelx N --nely N] [--max-steps N] [--no-warm-start] [--protocol path|continuation]
-     [--per-step]
+     [--per-step] [--set NAME=VALUE ...]
+
+``--set`` (repeatable, a Python literal) overrides a scene key, e.g. ``--set optimization.warm_path=True``
+for doubly_fixed_beam with the main job's warm-started steps (its case file loads every design from rest).
 
 Steps are grouped by how many of the path's load levels they solved: 1 where the warm last level
 was certified stable (solver.newton.warm_final_first), all of them otherwise (the first step,
@@ -21,7 +24,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import deto_newton as dn  # noqa: E402
-from _cases import lattice_size  # noqa: E402
+from _cases import lattice_size, literal_assignments  # noqa: E402
 from bench_newton import one_factorisation_seconds  # noqa: E402
 from deto_newton.scene import equilibrium_problem  # noqa: E402
 
@@ -36,10 +39,12 @@ def main():
     parser.add_argument("--no-warm-start", action="store_true")
     parser.add_argument("--protocol", choices=("path", "continuation"), help="Newton's protocol (default: path)")
     parser.add_argument("--per-step", action="store_true", help="also print every step's row")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a scene override (a Python literal), repeatable")
     args = parser.parse_args()
     options = {"protocol": args.protocol} if args.protocol else {}
     sizes = lattice_size(args.nelx, args.nely)
-    scene = dn.load_case(args.case, material=args.material, **sizes)
+    scene = dn.load_case(args.case, material=args.material, **sizes, **literal_assignments(args.set))
     t0 = time.perf_counter()
     opt = dn.optimize(scene, progress=False, max_steps=args.max_steps, warm_start=not args.no_warm_start, **options)
     total = time.perf_counter() - t0
@@ -48,7 +53,8 @@ def main():
     eq = opt.equilibrium
     fac_s = one_factorisation_seconds(equilibrium_problem(scene, opt.chi), eq)
     print(f"{scene.name}, {args.material}, {scene.lattice.n_particles} particles, protocol {opt.stats['protocol']}, "
-          f"warm start {'off' if args.no_warm_start else 'on'}")
+          f"warm start {'off' if args.no_warm_start else 'on'}, OC steps warm-started on the previous design's "
+          f"path levels: {bool(opt.stats.get('warm_path'))}")
     print(f"  stopped: {opt.reason} after {len(history)} steps; final U_tot = {eq.energy:.6e} kN·mm, reaction "
           f"{eq.reaction:.4f} kN, stable {eq.stable}, {len(eq.events)} snap(s) on its path; "
           f"{sum(r['snaps'] for r in history)} snaps over all steps")

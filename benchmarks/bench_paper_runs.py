@@ -1,11 +1,13 @@
 """The paper's ten optimisation runs (issue 10, "The paper's own cases fail today"), default settings.
 
 Run: OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_paper_runs.py
-     [--out DIR] [--only CASE:MATERIAL ...] [--max-steps N] [--protocol path|continuation] [--cold]
+     [--out DIR] [--only CASE:MATERIAL ...] [--max-steps N] [--protocol path|continuation] [--cold | --warm]
      [--set NAME=VALUE ...]
 
-``--cold`` sets optimization.warm_path = false: every OC step's design loaded from rest on its
-own quasi-static path (folder and table rows marked "cold"). ``--set NAME=VALUE`` (repeatable, a Python
+Each run uses its case file's optimization.warm_path (since e8b3d21 false for three_support_settlement
+and doubly_fixed_beam) unless ``--cold`` (false: every OC step's design loaded from rest on its
+own quasi-static path) or ``--warm`` (true) says otherwise; runs from rest have folders and table rows
+marked "cold". ``--set NAME=VALUE`` (repeatable, a Python
 literal) overrides a scene key for every run, e.g. ``--set solver.newton.nudge_true_tangent=True``; give
 such runs their own ``--out`` (the table keys rows by their settings, the folders do not).
 
@@ -30,9 +32,17 @@ HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "last
           "λ reached", "stable", "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
 
 
+def warm_path(case: str, material: str, forced: bool | None, overrides: dict) -> bool:
+    """The run's optimization.warm_path: ``forced`` (--warm / --cold) or the case file's."""
+    if forced is not None:
+        return forced
+    return dn.load_case(case, material=material, **overrides).optimization.warm_path
+
+
 def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None, cold: bool,
         overrides: dict) -> dict:
-    scene = dn.load_case(case, material=material, warm_path=not cold, **overrides)
+    others = {k: v for k, v in overrides.items() if k not in ("warm_path", "optimization.warm_path")}
+    scene = dn.load_case(case, material=material, warm_path=not cold, **others)  # cold: as resolved by warm_path()
     folder = out / "-".join([case, material] + ([protocol] if protocol else []) + (["cold"] if cold else []))
     folder.mkdir(parents=True, exist_ok=True)
     options = {"protocol": protocol} if protocol else {}
@@ -87,26 +97,30 @@ def main():
     parser.add_argument("--only", action="append", metavar="CASE:MATERIAL", help="repeatable; default: all ten runs")
     parser.add_argument("--max-steps", type=int)
     parser.add_argument("--protocol", choices=("path", "continuation"))
-    parser.add_argument("--cold", action="store_true", help="optimization.warm_path = false")
+    chosen = parser.add_mutually_exclusive_group()
+    chosen.add_argument("--cold", action="store_true", help="optimization.warm_path = false for every run")
+    chosen.add_argument("--warm", action="store_true", help="optimization.warm_path = true for every run")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="a scene override for every run (a Python literal), repeatable")
     args = parser.parse_args()
     overrides = literal_assignments(args.set)
     settings = "; ".join(f"{name}={value!r}" for name, value in sorted(overrides.items()))
     runs = [tuple(s.split(":", 1)) for s in args.only] if args.only else RUNS
+    forced = False if args.cold else (True if args.warm else None)
+    cold = {(case, material): not warm_path(case, material, forced, overrides) for case, material in runs}
     args.out.mkdir(parents=True, exist_ok=True)
     table_path = args.out / "table.csv"
     table = read_history_csv(table_path) if table_path.exists() else []
     print(f"deto_newton from {Path(dn.__file__).parent}")
     for case, material in runs:
         cap = args.max_steps if args.max_steps is not None else dn.load_case(case, material=material).optimization.max_steps
-        key = (case, material, args.protocol, cap, args.cold, settings)
+        key = (case, material, args.protocol, cap, cold[case, material], settings)
         done = [r for r in table if _key(r) == key]
         if done:
             row = done[-1]
         else:
-            row = {**run(case, material, args.out, args.max_steps, args.protocol, args.cold, overrides),
-                   "protocol_option": args.protocol, "cold": args.cold, "settings": settings}
+            row = {**run(case, material, args.out, args.max_steps, args.protocol, cold[case, material], overrides),
+                   "protocol_option": args.protocol, "cold": cold[case, material], "settings": settings}
             table = [r for r in table if _key(r) != key]
             table.append(row)
             write_history_csv(table_path, table)
@@ -114,9 +128,9 @@ def main():
     print("\n| " + " | ".join(HEADER) + " |\n|" + "---|" * len(HEADER))
     for case, material in runs:
         for row in table:
-            run_case, run_material, protocol, _, cold, run_settings = _key(row)  # every step cap
-            if (run_case, run_material, protocol, cold, run_settings) == (case, material, args.protocol, args.cold,
-                                                                           settings):
+            run_case, run_material, protocol, _, run_cold, run_settings = _key(row)  # every step cap
+            if (run_case, run_material, protocol, run_cold, run_settings) == (case, material, args.protocol,
+                                                                               cold[case, material], settings):
                 print("| " + " | ".join(cells(row)) + " |")
 
 
