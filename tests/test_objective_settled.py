@@ -44,8 +44,9 @@ def test_the_stop_reason_names_the_rule_that_ended_the_run():
 def beam_weak_c():
     """doubly_fixed_beam weak_c 30 × 11: its limits adapt from step 39 on and U_tot creeps up by
     less than 0.03 % a step; the χ test alone ended it at step 147 (commit 8965a65), the objective
-    rule at step 65 (U 1.4309 kN·mm, against 1.43365 at step 147)."""
-    scene = dn.load_case("doubly_fixed_beam", material="weak_c", nelx=30, nely=11)
+    rule at step 65 (U 1.4309 kN·mm, against 1.43365 at step 147). Warm-started steps, as measured
+    (the case file loads every design from rest since e8b3d21)."""
+    scene = dn.load_case("doubly_fixed_beam", material="weak_c", nelx=30, nely=11, warm_path=True)
     return scene, dn.optimize(scene, progress=False, max_steps=150)
 
 

@@ -118,8 +118,10 @@ def cycling_weak_c():
     limits adapted from the first update on, in 81 steps from the first oscillation on (the rule: U 0.179239),
     in 66 with the sensitivities averaged from then on too (U 0.179263, bench_oscillation.py). Shown
     without the stagnation rule, which halves the move limit at step 33 and so ends the run sooner,
-    objective-settled at step 38 (U 0.180758; tests/test_stagnation.py)."""
-    scene = dn.load_case("three_support_settlement", material="weak_c", nelx=24, nely=8, stagnation_window=0)
+    objective-settled at step 38 (U 0.180758; tests/test_stagnation.py). Warm-started steps, as measured
+    (the case file loads every design from rest since e8b3d21)."""
+    scene = dn.load_case("three_support_settlement", material="weak_c", nelx=24, nely=8, stagnation_window=0,
+                         warm_path=True)
     return scene, dn.optimize(scene, progress=False, max_steps=150)
 
 

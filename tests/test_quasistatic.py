@@ -269,7 +269,7 @@ def test_a_design_that_snaps_sideways_ends_where_its_own_path_does_however_round
     out mirrored between two factorisation modes). Checking every warm level against the
     design's own predictor and redoing the off-branch ones from it fixes that case, but made
     the main job's steps ~9 s instead of ~1 s: not adopted."""
-    scene = dn.load_case("doubly_fixed_beam", material="lin", nelx=30, nely=11)
+    scene = dn.load_case("doubly_fixed_beam", material="lin", nelx=30, nely=11, warm_path=True)  # its file: from rest
     checkpoint = tmp_path / "checkpoint.npz"
     dn.optimize(scene, max_steps=5, checkpoint=checkpoint, progress=False, warm_final_first=not every_level)
     with np.load(checkpoint) as saved:
@@ -447,7 +447,7 @@ def test_a_warm_path_ends_where_the_designs_own_path_does():
     gives U 0.0776812 kN·mm at increments 0.025, 0.0125 and 0.00625 alike; the warm path (its last
     level alone gives no certified state, then two warm levels fail at λ 0.725, the rest loaded from the warm
     branch's states) ends 0.4 % higher, 0.48 mm away, without a snap on either: another stable state."""
-    scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=30, nely=11)
+    scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=30, nely=11, warm_path=True)  # its file: from rest
     steps = []
     opt = dn.optimize(scene, progress=False, max_steps=3, callback=steps.append, warm_final_first=False)
     warm = dn.analyze(scene, chi=opt.chi, warm_path=steps[-1].equilibrium.stats["path_states"])

@@ -51,8 +51,9 @@ def test_a_wandering_run_halves_its_move_limit_and_stops_stagnated():
     """doubly_fixed_beam weak_t 20 × 7: its designs reach a snap boundary and wander; without the
     rule (stagnation_window = 0) it moves at up to the full limit to max_steps 200 (U_tot 0.364–0.427
     kN·mm over its last 30 steps). With it the limit halves five times and the run stops,
-    stagnated, after about 90 steps (benchmarks/README.md has the commands for both runs)."""
-    scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=20, nely=7)
+    stagnated, after about 90 steps (benchmarks/README.md has the commands for both runs). Warm-started
+    steps, as measured (the case file loads every design from rest since e8b3d21)."""
+    scene = dn.load_case("doubly_fixed_beam", material="weak_t", nelx=20, nely=7, warm_path=True)
     opt = scene.optimization
     result = dn.optimize(scene, progress=False, max_steps=150)
     assert result.converged and result.reason == "stagnated", result.reason
