@@ -171,7 +171,8 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
              f"{scene.lattice.nelx} × {scene.lattice.nely} lattice ({scene.n_particles} particles), "
              f"f = {scene.optimization.f}.", "",
              "U_tot is the final design's, from rest; the last OC step's is the state its sensitivities came from "
-             "(warm-started, the design one update before).", "",
+             + ("(warm-started, the design one update before)." if scene.optimization.warm_path else
+                "(the design one update before, also from rest: this case's file sets warm_path = false)."), "",
              "| run | OC steps | ended | U_tot (kN·mm) | the last OC step's U_tot | reaction (kN) | stable "
              "| snaps on the final path | mass above the centre support | mass in the outer halves "
              "| mirror asymmetry mean abs(Δχ) | solid peak von Mises (MPa) | time (s) |",
@@ -182,7 +183,7 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
         last = f"{float(run.history[-1]['energy']):.5g}" if run.history else "–"
         lines.append(f"| {run.name} | {rec['steps']} | {rec['reason']} | {rec['energy_kN_mm']:.5g} | {last} | "
                      f"{rec['reaction_kN']:.4g} | {rec['stable']} | {rec['snaps']} | "
-                     f"{central_share(scene, run.chi):.1%} | {outer_share(scene, run.chi):.1%} | "
+                     f"{_share_cell(central_share(scene, run.chi))} | {outer_share(scene, run.chi):.1%} | "
                      f"{mirror_asymmetry(scene, run.chi):.3f} | "
                      f"{solid_peak_stress(run) * 1e3:.0f} | {rec['seconds']:.0f} |")
         histories.append((run.name, [h["step"] for h in run.history], [h["energy"] for h in run.history]))
@@ -196,6 +197,11 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
                        (r.name for r in results.runs.values() if r.case == case and r.variant == "base")), ""]
     lines += _grid_tables(out, results, case, materials)
     return lines
+
+
+def _share_cell(share: float) -> str:
+    """A mass share, or "–" where the case has no such region (no centre support: NaN)."""
+    return "–" if np.isnan(share) else f"{share:.1%}"
 
 
 def _grid_tables(out: Path, results: Results, case: str, materials) -> list[str]:
