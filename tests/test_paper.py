@@ -170,7 +170,7 @@ def test_quick_paper_report_states_every_finding_and_case(quick_paper):
     top, settlement = report.split("## three_support_settlement")[0], report.split("## three_support_settlement")[1]
     assert "(warm-started, the design one update before)" in top.split("## three_support_top")[1]
     assert "also from rest: this case's file sets warm_path = false" in settlement.split("## doubly_fixed_beam")[0]
-    assert "nan%" not in report  # the beam has no centre support: its share is "–"
+    assert "nan" not in report  # the beam has no centre support, an 8-step design may have no solid particle: "–"
     rows = [line for line in report.splitlines() if line.startswith("| Sec.")]
     assert len(rows) == 21 and all(any(v in row for v in ("**reproduced**", "**not reproduced**",
                                                           "**cannot tell**")) for row in rows)

@@ -183,9 +183,9 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
         last = f"{float(run.history[-1]['energy']):.5g}" if run.history else "–"
         lines.append(f"| {run.name} | {rec['steps']} | {rec['reason']} | {rec['energy_kN_mm']:.5g} | {last} | "
                      f"{rec['reaction_kN']:.4g} | {rec['stable']} | {rec['snaps']} | "
-                     f"{_share_cell(central_share(scene, run.chi))} | {outer_share(scene, run.chi):.1%} | "
+                     f"{_or_dash(central_share(scene, run.chi), '.1%')} | {outer_share(scene, run.chi):.1%} | "
                      f"{mirror_asymmetry(scene, run.chi):.3f} | "
-                     f"{solid_peak_stress(run) * 1e3:.0f} | {rec['seconds']:.0f} |")
+                     f"{_or_dash(solid_peak_stress(run) * 1e3, '.0f')} | {rec['seconds']:.0f} |")
         histories.append((run.name, [h["step"] for h in run.history], [h["energy"] for h in run.history]))
         shutil.copyfile(run.folder / "design.png", out / "designs" / f"{run.name}.png")
     lines.append("")
@@ -199,9 +199,10 @@ def _case_section(out: Path, results: Results, case: str, materials, where: str)
     return lines
 
 
-def _share_cell(share: float) -> str:
-    """A mass share, or "–" where the case has no such region (no centre support: NaN)."""
-    return "–" if np.isnan(share) else f"{share:.1%}"
+def _or_dash(value: float, fmt: str) -> str:
+    """``value`` formatted, or "–" where it is NaN: a region the case does not have (no centre
+    support), or no particle to take it from (no solid particle for the peak stress)."""
+    return "–" if np.isnan(value) else format(value, fmt)
 
 
 def _grid_tables(out: Path, results: Results, case: str, materials) -> list[str]:
