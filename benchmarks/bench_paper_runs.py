@@ -32,17 +32,15 @@ HEADER = ("case", "material", "protocol", "steps", "reason", "U (kN·mm)", "last
           "λ reached", "stable", "snaps", "non-pure steps", "retreats", "wall (s)", "slowest step (#, s, it)")
 
 
-def warm_path(case: str, material: str, forced: bool | None, overrides: dict) -> bool:
-    """The run's optimization.warm_path: ``forced`` (--warm / --cold) or the case file's."""
-    if forced is not None:
-        return forced
-    return dn.load_case(case, material=material, **overrides).optimization.warm_path
+def scene_of(case: str, material: str, overrides: dict, warm_path: bool | None) -> dn.Scene:
+    """The run's scene: the case with ``overrides``, and ``warm_path`` (--warm / --cold) over both
+    where given (None: the case file's, or --set's)."""
+    scene = dn.load_case(case, material=material, **overrides)
+    return scene if warm_path is None else scene.with_overrides(warm_path=warm_path)
 
 
-def run(case: str, material: str, out: Path, max_steps: int | None, protocol: str | None, cold: bool,
-        overrides: dict) -> dict:
-    others = {k: v for k, v in overrides.items() if k not in ("warm_path", "optimization.warm_path")}
-    scene = dn.load_case(case, material=material, warm_path=not cold, **others)  # cold: as resolved by warm_path()
+def run(scene: dn.Scene, case: str, material: str, out: Path, max_steps: int | None, protocol: str | None) -> dict:
+    cold = not scene.optimization.warm_path
     folder = out / "-".join([case, material] + ([protocol] if protocol else []) + (["cold"] if cold else []))
     folder.mkdir(parents=True, exist_ok=True)
     options = {"protocol": protocol} if protocol else {}
@@ -107,7 +105,8 @@ def main():
     settings = "; ".join(f"{name}={value!r}" for name, value in sorted(overrides.items()))
     runs = [tuple(s.split(":", 1)) for s in args.only] if args.only else RUNS
     forced = False if args.cold else (True if args.warm else None)
-    cold = {(case, material): not warm_path(case, material, forced, overrides) for case, material in runs}
+    scenes = {(case, material): scene_of(case, material, overrides, forced) for case, material in runs}
+    cold = {run_id: not scene.optimization.warm_path for run_id, scene in scenes.items()}
     args.out.mkdir(parents=True, exist_ok=True)
     table_path = args.out / "table.csv"
     table = read_history_csv(table_path) if table_path.exists() else []
@@ -119,7 +118,7 @@ def main():
         if done:
             row = done[-1]
         else:
-            row = {**run(case, material, args.out, args.max_steps, args.protocol, cold[case, material], overrides),
+            row = {**run(scenes[case, material], case, material, args.out, args.max_steps, args.protocol),
                    "protocol_option": args.protocol, "cold": cold[case, material], "settings": settings}
             table = [r for r in table if _key(r) != key]
             table.append(row)
