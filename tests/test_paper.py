@@ -167,7 +167,7 @@ def test_quick_paper_report_states_every_finding_and_case(quick_paper):
     for section in ("## Findings", "## three_support_top", "## three_support_settlement", "## doubly_fixed_beam"):
         assert section in report
     assert "*paper 53.5*" in report and "*paper 7.83*" in report
-    top, settlement = report.split("## three_support_settlement")[0], report.split("## three_support_settlement")[1]
+    top, settlement = report.split("## three_support_settlement", 1)
     assert "(warm-started, the design one update before)" in top.split("## three_support_top")[1]
     assert "also from rest: this case's file sets warm_path = false" in settlement.split("## doubly_fixed_beam")[0]
     assert "nan" not in report  # the beam has no centre support, an 8-step design may have no solid particle: "–"
