@@ -40,6 +40,17 @@ def _status_kib(field: str) -> int:
     raise RuntimeError(f"/proc/self/status has no {field}")
 
 
+def reset_peak_memory() -> None:
+    """Reset the process's VmHWM to its current resident memory (Linux)."""
+    with open("/proc/self/clear_refs", "w", encoding="ascii") as clear:
+        clear.write("5")
+
+
+def peak_memory_mib() -> float:
+    """The process's resident high-water mark since the last reset, MiB."""
+    return _status_kib("VmHWM") / 1024
+
+
 class Phases:
     """Times each phase and reads its own peak (VmHWM after a reset) and the resident memory after it."""
 
@@ -47,12 +58,11 @@ class Phases:
         self.rows = []
 
     def run(self, name: str, work):
-        with open("/proc/self/clear_refs", "w", encoding="ascii") as clear:
-            clear.write("5")  # reset VmHWM to the current RSS
+        reset_peak_memory()
         t0 = time.perf_counter()
         value = work()
         seconds = time.perf_counter() - t0
-        self.rows.append({"phase": name, "seconds": seconds, "peak_MiB": _status_kib("VmHWM") / 1024,
+        self.rows.append({"phase": name, "seconds": seconds, "peak_MiB": peak_memory_mib(),
                           "held_MiB": _status_kib("VmRSS") / 1024})
         return value
 

@@ -9,9 +9,14 @@ criteria step, or independent noise per particle with ``--noise``) and re-solved
 previous solution (its path states under the default quasi-static "path" protocol, its full-load
 displacements with ``--option protocol=continuation``), in factorisation-times.
 
+``--design DIR/design.npz`` analyses a run's design, carried onto each size's lattice
+(``deto_newton.resample``), instead of χ = ``--chi`` everywhere. "peak GiB" is the process's
+resident high-water mark during the cold analysis (Linux VmHWM, reset before it).
+
 Run:  .venv/bin/python benchmarks/bench_newton.py                      # everything (long)
       .venv/bin/python benchmarks/bench_newton.py --max-n 30000 --potentials weak
       .venv/bin/python benchmarks/bench_newton.py --sizes 90x30 --option protocol=continuation
+      .venv/bin/python benchmarks/bench_newton.py --sizes 1732x577 --design runs/three_support_top-weak/design.npz
 """
 from __future__ import annotations
 
@@ -25,6 +30,11 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from _cases import three_support_top_problem  # noqa: E402  (deto_newton.load_case)
+from bench_memory import peak_memory_mib, reset_peak_memory  # noqa: E402
+
+import deto_newton as dn  # noqa: E402
+from deto_newton.output import read_design_npz  # noqa: E402
+from deto_newton.resample import carried_design  # noqa: E402
 
 from solvers import assembly, newton  # noqa: E402
 from solvers.linalg import Cholmod, NotPositiveDefinite  # noqa: E402
@@ -92,6 +102,7 @@ def main(argv=None):
     parser.add_argument("--max-n", type=int, default=None, help="skip sizes with more particles than this")
     parser.add_argument("--potentials", nargs="+", default=POTENTIALS)
     parser.add_argument("--chi", type=float, default=0.3)
+    parser.add_argument("--design", help="a run's design.npz, carried onto every size (instead of --chi)")
     parser.add_argument("--perturb", type=float, default=0.01, help="amplitude of the χ perturbation (warm)")
     parser.add_argument("--noise", action="store_true", help="perturb χ by independent noise, not a smooth field")
     parser.add_argument("--no-warm", action="store_true")
@@ -104,11 +115,13 @@ def main(argv=None):
 
     kind = "noise" if args.noise else "smooth field"
     rtol = options.get("rtol", newton.NewtonOptions().rtol)
-    print(f"three_support_top, chi = {args.chi}, warm: chi perturbed by {args.perturb} ({kind}), "
+    design = read_design_npz(args.design) if args.design else None
+    chi_min = dn.load_case("three_support_top").optimization.chi_min
+    print(f"three_support_top, chi = {args.design or args.chi}, warm: chi perturbed by {args.perturb} ({kind}), "
           f"u = -0.4 mm, rtol = {rtol}"
           f"{', options ' + str({k: v for k, v in options.items() if k != 'log'}) if options else ''}")
     header = (f"{'size':>8} {'N':>7} {'potential':>9} | {'cold s':>7} {'it':>4} {'fac':>4} {'inc':>4} "
-              f"{'rres':>8} {'reason':>14} | {'1 fac s':>8} {'cold/fac':>8} | {'warm s':>7} {'it':>3} "
+              f"{'rres':>8} {'reason':>14} {'stable':>6} | {'1 fac s':>8} {'cold/fac':>8} {'peak GiB':>8} | {'warm s':>7} {'it':>3} "
               f"{'fac':>3} {'warm/fac':>8} {'reason':>10}")
     print(header)
     print("-" * len(header))
@@ -117,20 +130,23 @@ def main(argv=None):
         n_particles = nelx * nely - nely // 2
         if args.max_n and n_particles > args.max_n:
             continue
+        chi = args.chi if design is None else carried_design(design, dn.build_lattice(nelx, nely).positions, chi_min)
         for name in args.potentials:
-            problem, lattice = three_support_top_problem(nelx, nely, name, chi=args.chi)
+            problem, lattice = three_support_top_problem(nelx, nely, name, chi=chi)
             workspace = assembly.Workspace(problem)  # new: the cold solve includes the symbolic analysis
+            reset_peak_memory()
             t0 = time.perf_counter()
             cold = newton.solve(problem, workspace=workspace, **options)
             cold_s = time.perf_counter() - t0
+            peak_gib = peak_memory_mib() / 1024
             fac_s = one_factorisation_seconds(problem, cold)
             s = cold.stats
             line = (f"{size:>8} {n_particles:>7} {name:>9} | {cold_s:7.3f} {cold.iterations:4d} "
                     f"{cold.factorisations:4d} {s.get('increments', 0):4d} {s.get('relative_residual', 0):8.1e} "
-                    f"{cold.reason:>14} | {fac_s:8.4f} {cold_s / fac_s:8.1f} |")
+                    f"{cold.reason:>14} {str(cold.stable):>6} | {fac_s:8.4f} {cold_s / fac_s:8.1f} {peak_gib:8.2f} |")
             if not args.no_warm:
-                chi = perturbed_chi(lattice, args.chi, args.perturb, smooth=not args.noise, seed=n_particles)
-                warm_problem = problem.with_kappa(bond_penalty(chi, lattice.bonds, 2.0))
+                perturbed = perturbed_chi(lattice, chi, args.perturb, smooth=not args.noise, seed=n_particles)
+                warm_problem = problem.with_kappa(bond_penalty(perturbed, lattice.bonds, 2.0))
                 t0 = time.perf_counter()
                 warm_from = ({"warm_path": cold.stats["path_states"]} if cold.protocol == "path"
                              else {"warm_start": cold.displacements})

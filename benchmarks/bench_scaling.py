@@ -51,7 +51,7 @@ def measure(size: str, queue) -> None:
     from sksparse import cholmod
 
     import deto_newton as dn
-    from bench_memory import _status_kib
+    from bench_memory import peak_memory_mib
     from bench_newton import one_factorisation_seconds
     from solvers import assembly
     from solvers.newton.model import Model
@@ -84,7 +84,7 @@ def measure(size: str, queue) -> None:
         "path_factorisations": first["factorisations"], "path_snaps": first["snaps"], "path_stable": first["stable"],
         "warm_s": steps[1]["seconds"], "warm_iterations": steps[1]["iterations"], "warm_levels": steps[1]["levels"],
         "warm_factorisations": steps[1]["factorisations"], "warm_stable": steps[1]["stable"],
-        "peak_MiB": _status_kib("VmHWM") / 1024,
+        "peak_MiB": peak_memory_mib(),
     })
 
 

@@ -22,6 +22,7 @@ from .optimize import optimize
 from .output import read_design_npz
 from .plots import plot_force_displacement
 from .potentials import potential_names
+from .resample import carried_design
 from .run_output import (LAST_STEP_GAP_NOTE, PATH_POINTS, fallback_steps, force_displacement, last_level_steps,
                          last_step_gap, write_run, write_step_dump)
 from .scene import load_case
@@ -121,12 +122,7 @@ def _cmd_run(args) -> int:
 
 def _cmd_analyze(args) -> int:
     scene = _load(args)
-    chi = None
-    if args.design:
-        data = read_design_npz(args.design)
-        if "chi" not in data:
-            raise CommandError(f"--design {args.design}: the file has no 'chi' array")
-        chi = data["chi"]
+    chi = _design(args, scene)
     curve = {"path_points": np.linspace(0.0, 1.0, PATH_POINTS)} if solver_spec(args.solver).takes_path_points else {}
     beat = Heartbeat(lambda line: print(f"deto: {line}", file=sys.stderr, flush=True), "analysis")
     result = analyze(scene, chi=chi, solver=args.solver, trace_path=True, callback=beat, **curve)
@@ -156,22 +152,28 @@ def _study_scene(args):
     return scene, out, command
 
 
-def _study_design(args, scene):
+def _design(args, scene):
+    """χ of ``--design`` (None without it), carried onto the scene's lattice with ``--resample``."""
     if not args.design:
         return None
     data = read_design_npz(args.design)
     if "chi" not in data:
         raise CommandError(f"--design {args.design}: the file has no 'chi' array")
-    if data["chi"].shape != (scene.n_particles,):
-        raise CommandError(f"--design {args.design}: chi has shape {data['chi'].shape}; the scene {scene.name} "
-                           f"needs ({scene.n_particles},), one value per particle (--set nelx=.. nely=.. to match)")
-    return data["chi"]
+    chi = data["chi"]
+    if chi.shape == (scene.n_particles,):
+        return chi
+    if not getattr(args, "resample", False):
+        hint = " or --resample to interpolate it" if hasattr(args, "resample") else ""
+        raise CommandError(f"--design {args.design}: chi has shape {chi.shape}; the scene {scene.name} "
+                           f"needs ({scene.n_particles},), one value per particle (--set nelx=.. nely=.. to match"
+                           f"{hint})")
+    return carried_design(data, scene.lattice.positions, scene.optimization.chi_min)
 
 
 def _cmd_study_accuracy(args) -> int:
     scene, out, command = _study_scene(args)
     plan = study.PLANS["quick" if args.quick else "full"]
-    result = study.accuracy_study(scene, plan, _study_design(args, scene))
+    result = study.accuracy_study(scene, plan, _design(args, scene))
     files = study.write_accuracy(out, result, command)
     failed = [text for holds, text in result.facts.values() if not holds]
     print(f"deto: accuracy study done in {result.seconds:.0f} s; " + ", ".join(str(f) for f in files.values())
@@ -269,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     ana = sub.add_parser("analyze", help="one equilibrium and its force–displacement curve")
     common(ana)
     ana.add_argument("--design", help="design.npz of an earlier run (default: chi = f everywhere)")
+    ana.add_argument("--resample", action="store_true",
+                     help="interpolate --design onto this scene's lattice when its size differs "
+                          "(both put on the unit square; deto_newton.resample)")
     ana.add_argument("--plot", help="write the force–displacement curve to this PNG")
     ana.set_defaults(func=_cmd_analyze)
 
