@@ -131,6 +131,9 @@ def main(argv=None):
         if args.max_n and n_particles > args.max_n:
             continue
         chi = args.chi if design is None else carried_design(design, dn.build_lattice(nelx, nely).positions, chi_min)
+        if design is not None:
+            print(f"{size:>8}: the design carried onto {n_particles} particles, mean χ {np.mean(chi):.4f} "
+                  f"(the file's {np.mean(design['chi']):.4f})")
         for name in args.potentials:
             problem, lattice = three_support_top_problem(nelx, nely, name, chi=chi)
             workspace = assembly.Workspace(problem)  # new: the cold solve includes the symbolic analysis
