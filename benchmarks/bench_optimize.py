@@ -4,7 +4,7 @@ same run.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_optimize.py [--case three_support_top]
      [--material weak] [--nelx N --nely N] [--max-steps N] [--no-warm-start] [--protocol path|continuation]
-     [--per-step] [--set NAME=VALUE ...]
+     [--per-step] [--progress] [--set NAME=VALUE ...]
 
 ``--set`` (repeatable, a Python literal) overrides a scene key, e.g. ``--set optimization.warm_path=True``
 for doubly_fixed_beam with the main job's warm-started steps (its case file loads every design from rest).
@@ -39,6 +39,7 @@ def main():
     parser.add_argument("--no-warm-start", action="store_true")
     parser.add_argument("--protocol", choices=("path", "continuation"), help="Newton's protocol (default: path)")
     parser.add_argument("--per-step", action="store_true", help="also print every step's row")
+    parser.add_argument("--progress", action="store_true", help="the optimiser's line per step while it runs")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                         help="a scene override (a Python literal), repeatable")
     args = parser.parse_args()
@@ -46,7 +47,7 @@ def main():
     sizes = lattice_size(args.nelx, args.nely)
     scene = dn.load_case(args.case, material=args.material, **sizes, **literal_assignments(args.set))
     t0 = time.perf_counter()
-    opt = dn.optimize(scene, progress=False, max_steps=args.max_steps, warm_start=not args.no_warm_start, **options)
+    opt = dn.optimize(scene, progress=args.progress, max_steps=args.max_steps, warm_start=not args.no_warm_start, **options)
     total = time.perf_counter() - t0
     history = opt.history
     step_s = np.array([r["seconds"] for r in history])
