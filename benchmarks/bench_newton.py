@@ -121,7 +121,7 @@ def main(argv=None):
           f"u = -0.4 mm, rtol = {rtol}"
           f"{', options ' + str({k: v for k, v in options.items() if k != 'log'}) if options else ''}")
     header = (f"{'size':>8} {'N':>7} {'potential':>9} | {'cold s':>7} {'it':>4} {'fac':>4} {'inc':>4} "
-              f"{'rres':>8} {'reason':>14} {'stable':>6} | {'1 fac s':>8} {'cold/fac':>8} {'peak GiB':>8} | {'warm s':>7} {'it':>3} "
+              f"{'rres':>8} {'reason':>14} {'stable':>6} {'snaps':>5} | {'1 fac s':>8} {'cold/fac':>8} {'peak GiB':>8} | {'warm s':>7} {'it':>3} "
               f"{'fac':>3} {'warm/fac':>8} {'reason':>10}")
     print(header)
     print("-" * len(header))
@@ -146,7 +146,7 @@ def main(argv=None):
             s = cold.stats
             line = (f"{size:>8} {n_particles:>7} {name:>9} | {cold_s:7.3f} {cold.iterations:4d} "
                     f"{cold.factorisations:4d} {s.get('increments', 0):4d} {s.get('relative_residual', 0):8.1e} "
-                    f"{cold.reason:>14} {str(cold.stable):>6} | {fac_s:8.4f} {cold_s / fac_s:8.1f} {peak_gib:8.2f} |")
+                    f"{cold.reason:>14} {str(cold.stable):>6} {len(cold.events):5d} | {fac_s:8.4f} {cold_s / fac_s:8.1f} {peak_gib:8.2f} |")
             if not args.no_warm:
                 perturbed = perturbed_chi(lattice, chi, args.perturb, smooth=not args.noise, seed=n_particles)
                 warm_problem = problem.with_kappa(bond_penalty(perturbed, lattice.bonds, 2.0))
