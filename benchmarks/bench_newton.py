@@ -116,7 +116,6 @@ def main(argv=None):
     kind = "noise" if args.noise else "smooth field"
     rtol = options.get("rtol", newton.NewtonOptions().rtol)
     design = read_design_npz(args.design) if args.design else None
-    chi_min = dn.load_case("three_support_top").optimization.chi_min
     print(f"three_support_top, chi = {args.design or args.chi}, warm: chi perturbed by {args.perturb} ({kind}), "
           f"u = -0.4 mm, rtol = {rtol}"
           f"{', options ' + str({k: v for k, v in options.items() if k != 'log'}) if options else ''}")
@@ -130,8 +129,10 @@ def main(argv=None):
         n_particles = nelx * nely - nely // 2
         if args.max_n and n_particles > args.max_n:
             continue
-        chi = args.chi if design is None else carried_design(design, dn.build_lattice(nelx, nely).positions, chi_min)
+        chi = args.chi
         if design is not None:
+            sized = dn.load_case("three_support_top", nelx=nelx, nely=nely)
+            chi = carried_design(design, sized.lattice.positions, sized.optimization.chi_min)
             print(f"{size:>8}: the design carried onto {n_particles} particles, mean χ {np.mean(chi):.4f} "
                   f"(the file's {np.mean(design['chi']):.4f})")
         for name in args.potentials:

@@ -31,15 +31,14 @@ def resample_design(chi: np.ndarray, positions_mm: np.ndarray, target_positions_
     """χ of the design ``chi`` (one value per particle at the undeformed ``positions_mm``)
     at the particles ``target_positions_mm``, clipped to [chi_min, 1]."""
     chi = np.asarray(chi, dtype=float)
-    positions_mm = np.asarray(positions_mm, dtype=float)
-    if positions_mm.ndim != 2 or positions_mm.shape[1] != 2 or len(positions_mm) < 3:
-        raise SceneError("positions", positions_mm.shape, "must be (N, 2) undeformed centres of N ≥ 3 particles")
+    positions_mm = _centres("positions", positions_mm, least=3)
+    target_positions_mm = _centres("target_positions", target_positions_mm, least=1)
     if chi.shape != (len(positions_mm),):
         raise SceneError("chi", chi.shape, f"must hold one value per particle of the design, ({len(positions_mm)},)")
     if not np.all(np.isfinite(chi)):
         raise SceneError("chi", float(chi[~np.isfinite(chi)][0]), "must be finite")
     lo, hi = positions_mm.min(axis=0), positions_mm.max(axis=0)
-    target = lo + unit_square(np.asarray(target_positions_mm, dtype=float)) * (hi - lo)  # in the old frame, mm
+    target = lo + unit_square(target_positions_mm) * (hi - lo)  # in the old frame, mm
     tree = cKDTree(positions_mm)
     spacing_mm = float(np.median(tree.query(positions_mm, k=2)[0][:, 1]))
     triangles = Delaunay(positions_mm)
@@ -55,6 +54,17 @@ def resample_design(chi: np.ndarray, positions_mm: np.ndarray, target_positions_
     values[inside] = np.einsum("ni,ni->n", weights, chi[triangles.simplices[simplex[inside]]])
     values[~inside] = chi[tree.query(target[~inside])[1]]
     return np.clip(values, chi_min, 1.0)
+
+
+def _centres(key: str, points, least: int) -> np.ndarray:
+    """``points`` as an (N, 2) float array of N ≥ ``least`` centres that span an area (both
+    coordinates vary: a lattice of two or more rows), else a SceneError naming ``key``."""
+    points = np.asarray(points, dtype=float)
+    if (points.ndim != 2 or points.shape[1] != 2 or len(points) < least
+            or not np.all(np.ptp(points, axis=0) > 0)):
+        raise SceneError(key, points.shape, f"must be (N, 2) particle centres, N ≥ {least}, spanning an area "
+                                            f"(a lattice of two or more rows and columns)")
+    return points
 
 
 def carried_design(arrays: Mapping[str, np.ndarray], target_positions_mm: np.ndarray, chi_min: float) -> np.ndarray:

@@ -46,6 +46,9 @@ def test_bad_designs_are_named():
     chi[4] = np.nan
     with pytest.raises(dn.SceneError, match="chi = nan must be finite"):
         dn.resample_design(chi, lattice.positions, lattice.positions, 1e-3)
+    one_row = dn.build_lattice(10, 1, 1.0)
+    with pytest.raises(dn.SceneError, match="target_positions = .* spanning an area"):
+        dn.resample_design(np.full(lattice.n_particles, 0.5), lattice.positions, one_row.positions, 1e-3)
 
 
 def test_deto_analyze_resamples_a_coarse_design_onto_the_scene_only_when_asked(tmp_path, capsys):
