@@ -69,15 +69,16 @@ class Phases:
 
 def measure(size: str, protocol: str, queue) -> None:
     """In a child process: every phase at one size; puts (rows, facts) on ``queue``."""
-    from sksparse import cholmod
-
     import deto_newton as dn
     from deto_newton.filtering import SensitivityFilter
     from deto_newton.output import write_design_npz
     from deto_newton.plots import plot_design
     from solvers import newton
     from solvers.assembly import Workspace
+    from solvers.linalg import load_cholmod
     from solvers.newton.model import Model
+
+    cholmod = load_cholmod()
 
     nelx, nely = (int(v) for v in size.split("x"))
     phases = Phases()

@@ -36,10 +36,11 @@ ORDERINGS = ["default", "amd", "metis", "nesdis"]
 
 def measure(size: str, ordering: str, mode: str, repeats: int, queue) -> None:
     """In a child process: one ordering and factorisation mode at one size; puts a dict on ``queue``."""
-    from sksparse import cholmod
-
     from solvers import assembly
+    from solvers.linalg import load_cholmod
     from solvers.newton.model import Model
+
+    cholmod = load_cholmod()
 
     nelx, nely = (int(v) for v in size.split("x"))
     problem, _ = three_support_top_problem(nelx=nelx, nely=nely, material="weak", chi=0.3)

@@ -48,13 +48,14 @@ class _Enough(Exception):
 
 def measure(size: str, queue) -> None:
     """In a child process: one size's row, put on ``queue``."""
-    from sksparse import cholmod
-
     import deto_newton as dn
     from bench_memory import peak_memory_mib
     from bench_newton import one_factorisation_seconds
     from solvers import assembly
+    from solvers.linalg import load_cholmod
     from solvers.newton.model import Model
+
+    cholmod = load_cholmod()
 
     nelx, nely = (int(v) for v in size.split("x"))
     scene = dn.load_case("three_support_top", material="weak", nelx=nelx, nely=nely)

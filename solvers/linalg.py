@@ -14,6 +14,8 @@ that column back to a particle and a direction.
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -22,6 +24,27 @@ import scipy.sparse as sp
 # time up to 4,780 particles (9,500 rows), 0.84x at 10,770 and 1.08-1.33x from 19,160 on
 # (benchmarks/README.md, bench_ordering.py --modes supernodal simplicial).
 SIMPLICIAL_MAX_DOFS = 10_000
+OPENMP_THREAD_LIMIT = "1"  # OMP_THREAD_LIMIT set before CHOLMOD loads libgomp, unless already set (load_cholmod)
+
+
+def load_cholmod():
+    """scikit-sparse's ``cholmod`` module, imported with OpenMP held to one thread unless the user chose.
+
+    CHOLMOD 3.0 (Debian 12's SuiteSparse 5.12) runs two small loops of every large supernode of a
+    supernodal factorisation (scattering row indices, clearing its update matrix) in OpenMP regions
+    of CHOLMOD_OMP_NUM_THREADS = 4 threads, a compile-time constant that OMP_NUM_THREADS does not
+    lower. On 2 cores the threads' spinning and futex waits took more system time than the
+    factorisation's own work: a continuation analysis at 29,950 particles 7.4 s against 3.0 s, a
+    path at 10,770 30.5 s against 25.5 (benchmarks/README.md, "OpenMP"). OMP_THREAD_LIMIT caps
+    those regions; libgomp reads it once, when it is first loaded (by this import, in a process that
+    has not loaded it for something else), so it is set here, only where the environment has no
+    value. The loops move no numbers: the factor is the same bit for bit. It also caps any other
+    OpenMP code in the process; set OMP_THREAD_LIMIT yourself to choose otherwise.
+    """
+    os.environ.setdefault("OMP_THREAD_LIMIT", OPENMP_THREAD_LIMIT)
+    from sksparse import cholmod
+
+    return cholmod
 
 
 def dot(a: np.ndarray, b: np.ndarray) -> float:
@@ -105,7 +128,7 @@ class Cholmod(_Backend):
 
     def __init__(self, mode: str = "auto", ordering_method: str = "default"):
         super().__init__()
-        from sksparse import cholmod  # imported here so SuperLU works without it
+        cholmod = load_cholmod()  # imported here so SuperLU works without it
 
         if mode not in self.MODES:
             raise ValueError(f"Cholmod mode {mode!r} is unknown; allowed: {', '.join(self.MODES)}")
