@@ -33,9 +33,10 @@ def load_cholmod():
     CHOLMOD 3.0 (Debian 12's SuiteSparse 5.12) runs two small loops of every large supernode of a
     supernodal factorisation (scattering row indices, clearing its update matrix) in OpenMP regions
     of CHOLMOD_OMP_NUM_THREADS = 4 threads, a compile-time constant that OMP_NUM_THREADS does not
-    lower. On 2 cores the threads' spinning and futex waits took more system time than the
-    factorisation's own work: a continuation analysis at 29,950 particles 7.4 s against 3.0 s, a
-    path at 10,770 30.5 s against 25.5 (benchmarks/README.md, "OpenMP"). OMP_THREAD_LIMIT caps
+    lower. On 2 cores the threads' spinning and futex waits slowed a factorisation at 29,950
+    particles 2.4×, a continuation analysis there and a path at 10,770 particles 1.75×
+    (benchmarks/bench_openmp.py; benchmarks/README.md, "CHOLMOD is loaded with
+    OMP_THREAD_LIMIT=1"). Simplicial factorisations have no such region. OMP_THREAD_LIMIT caps
     those regions; libgomp reads it once, when it is first loaded (by this import, in a process that
     has not loaded it for something else), so it is set here, only where the environment has no
     value. The loops move no numbers: the factor is the same bit for bit. It also caps any other
