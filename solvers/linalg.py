@@ -22,7 +22,9 @@ import scipy.sparse as sp
 # Cholmod(mode="auto") factors matrices up to this many rows simplicially (LDLᵀ), larger ones
 # supernodally: on the three_support_top tangents simplicial took 0.56-0.66x the supernodal
 # time up to 4,780 particles (9,500 rows), 0.84x at 10,770 and 1.08-1.33x from 19,160 on
-# (benchmarks/README.md, bench_ordering.py --modes supernodal simplicial).
+# (benchmarks/README.md, bench_ordering.py --modes supernodal simplicial), with CHOLMOD's OpenMP
+# threads on (before load_cholmod); without them supernodal was the faster from 2,685 particles on
+# in one run (the same entry): the limit is to be remeasured.
 SIMPLICIAL_MAX_DOFS = 10_000
 OPENMP_THREAD_LIMIT = "1"  # OMP_THREAD_LIMIT set before CHOLMOD loads libgomp, unless already set (load_cholmod)
 
