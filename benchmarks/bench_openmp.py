@@ -4,8 +4,8 @@ CHOLMOD 3.0 opens OpenMP regions of 4 threads (its compile-time CHOLMOD_OMP_NUM_
 every supernodal factorisation; ``solvers.linalg.load_cholmod`` sets OMP_THREAD_LIMIT=1 unless
 the environment has a value. Each row runs twice, in fresh interpreters one after the other:
 with OMP_THREAD_LIMIT=4 (CHOLMOD's own count, the behaviour before load_cholmod) and with the
-default; it prints wall, user and system seconds of each child, their ratio, and whether the
-two gave the same energy to the last bit. Workloads (three_support_top, weak, χ = 0.3):
+default; it prints the workload's seconds and the user and system seconds of each child, the
+ratio of the workload's seconds, and whether the two gave the same energy to the last bit. Workloads (three_support_top, weak, χ = 0.3):
 
 - ``factor``: one numeric factorisation of the tangent at rest, median of 3 (bench_newton's);
 - ``continuation``: one cold analysis, the full-load continuation;
@@ -28,6 +28,7 @@ from types import SimpleNamespace
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROWS = ["factor:300x100", "factor:520x173", "continuation:300x100", "path:90x30", "path:180x60"]
 LIMITS = ("4", "1")  # CHOLMOD's own thread count, then load_cholmod's default
+WORKLOADS = ("factor", "continuation", "path")  # the last two are Newton protocols
 
 
 def child(workload: str, size: str) -> dict:
@@ -44,23 +45,20 @@ def child(workload: str, size: str) -> dict:
         problem = dn.equilibrium_problem(scene, None)
         at_rest = SimpleNamespace(displacements=np.zeros(problem.n_dofs))
         return {"seconds": one_factorisation_seconds(problem, at_rest), "energy": None}
-    protocol = {"continuation": "continuation", "path": "path"}[workload]
     t0 = time.perf_counter()
-    result = dn.analyze(scene, None, protocol=protocol)
+    result = dn.analyze(scene, None, protocol=workload)
     return {"seconds": time.perf_counter() - t0, "energy": result.energy.hex(), "converged": result.converged}
 
 
 def run_child(workload: str, size: str, limit: str) -> dict:
     """One child process with OMP_THREAD_LIMIT=limit: its own figures and its CPU seconds."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
     env = {**os.environ, "OMP_THREAD_LIMIT": limit}
     out = subprocess.run([sys.executable, __file__, "--child", workload, size], env=env, check=True,
                          capture_output=True, text=True).stdout
-    wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     row = json.loads(out.strip().splitlines()[-1])
-    row.update(wall=wall, user=after.ru_utime - before.ru_utime, system=after.ru_stime - before.ru_stime)
+    row.update(user=after.ru_utime - before.ru_utime, system=after.ru_stime - before.ru_stime)
     return row
 
 
@@ -76,8 +74,11 @@ def main(argv=None) -> None:
           f"each row: OMP_THREAD_LIMIT={LIMITS[0]} (CHOLMOD's threads), then {LIMITS[1]} (the default)")
     print(f"{'workload':>13s} {'size':>8s} | {'s (4)':>8s} {'user':>7s} {'sys':>7s} | {'s (1)':>8s} {'user':>7s} "
           f"{'sys':>7s} | {'ratio':>6s}  same energy")
-    for spec in args.rows:
-        workload, size = spec.split(":")
+    rows = [spec.split(":") for spec in args.rows]
+    for spec, row in zip(args.rows, rows):
+        if len(row) != 2 or row[0] not in WORKLOADS:
+            parser.error(f"--rows {spec!r}: must be WORKLOAD:NELXxNELY with WORKLOAD one of {', '.join(WORKLOADS)}")
+    for workload, size in rows:
         threaded, serial = (run_child(workload, size, limit) for limit in LIMITS)
         same = "-" if threaded["energy"] is None else ("yes" if threaded["energy"] == serial["energy"] else "NO")
         print(f"{workload:>13s} {size:>8s} | {threaded['seconds']:8.3f} {threaded['user']:7.1f} {threaded['system']:7.1f} "
