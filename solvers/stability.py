@@ -24,7 +24,13 @@ with its mode:
    converged (to ~1e-10 relative in the measurements) when λ_min stands apart on the scale of
    c, as a real instability or a stable solid structure does; inside the cluster of void
    eigenvalues at the bottom of a stable void-heavy spectrum it is only within about tol of
-   λ_min, and its mode is a mixture of void-particle motions.
+   λ_min, and its mode is a mixture of void-particle motions. A stable state's estimate stops
+   once its Lanczos residual is :data:`STOP_RESIDUAL` × max K_ii (its mode is only reported):
+   on the ten paper runs' uniform designs at their own size that is 6–14 of the 19 solves, the
+   value within 1e-10 (relative) of the full space's, while the main job's void-heavy final
+   design never meets it and takes all of them (``benchmarks/bench_certificate.py``). An
+   unstable state's mode starts the snap, so it always takes the full space: trajectories do
+   not depend on the stop.
 
 The tolerance. Void (χ = 1e-3: κ = 1e-12 between void particles, 1e-6 between void and
 solid) and weak bonds on their force plateau (k = k0 sech²(aδ) ≈ 0) put thousands of
@@ -70,7 +76,8 @@ DEFAULT_RELATIVE_TOLERANCE = 1e-8  # × the largest diagonal entry of the true t
 DENSE_LIMIT = 64  # free DOFs up to which the smallest eigenpair comes from a dense eigh
 LLT_BACKEND = "cholmod-certificate"
 LDLT_BACKEND = "cholmod-certificate-ldlt"
-KRYLOV_STEPS = 20  # solves of the smallest-eigenpair estimate above DENSE_LIMIT
+KRYLOV_STEPS = 20  # solves of the smallest-eigenpair estimate above DENSE_LIMIT, at most
+STOP_RESIDUAL = 1e-10  # × max K_ii: a stable state's estimate stops at this Ritz residual
 _BRACKET_RATIO = 4.0  # an unstable state's shift c is bracketed to |λ_min| < c ≤ 4·(bracket's lower end)
 
 
@@ -207,12 +214,11 @@ def _smallest_eigenpair(matrix, llt, tolerance, negatives, scale):
         dense = lower + np.tril(lower, -1).T
         values, vectors = scipy.linalg.eigh(dense, subset_by_index=[0, 0])
         return float(values[0]), vectors[:, 0]
-    if negatives == 0 and llt.ready:
-        shift = tolerance  # K + tol·I is factored already
-    else:
-        shift = _bracket_shift(llt, matrix, tolerance, scale)
-        if shift is None:
-            return None, None
+    if negatives == 0 and llt.ready:  # K + tol·I is factored already; the mode of a stable state is not used
+        return _shift_invert(matrix, llt, tolerance, stop_residual=STOP_RESIDUAL * scale)
+    shift = _bracket_shift(llt, matrix, tolerance, scale)
+    if shift is None:
+        return None, None
     return _shift_invert(matrix, llt, shift)
 
 
@@ -239,18 +245,21 @@ def _bracket_shift(llt, matrix, lower: float, scale: float):
     return upper
 
 
-def _shift_invert(matrix, llt, shift, steps=KRYLOV_STEPS):
+def _shift_invert(matrix, llt, shift, steps=KRYLOV_STEPS, stop_residual=None):
     """Smallest Ritz pair of K on the Krylov space of (K + c·I)⁻¹ (shift-invert Lanczos).
 
-    Full reorthogonalisation, a fixed number of solves, no convergence test: the Ritz value
-    is a Rayleigh quotient of K, so an upper bound of λ_min, converged where λ_min stands
-    apart from the rest of the spectrum on the scale of c (an instability, a solid stable
-    structure) and within about c of it inside a cluster at the bottom of the spectrum (void).
-    Products and projections use einsum and CHOLMOD, not numpy's BLAS (its threads fight
-    CHOLMOD's).
+    Full reorthogonalisation, at most ``steps`` solves: the Ritz value is a Rayleigh quotient of
+    K, so an upper bound of λ_min, converged where λ_min stands apart from the rest of the
+    spectrum on the scale of c (an instability, a solid stable structure) and within about c of
+    it inside a cluster at the bottom of the spectrum (void). ``stop_residual`` (kN/mm): stop as
+    soon as the Lanczos pair (μ, y) of A = (K + c·I)⁻¹ (largest eigenpair of T = VᵀAV, from the
+    Gram–Schmidt coefficients) makes ‖K y − θ y‖ ≤ this, θ = 1/μ − c, which puts an eigenvalue
+    of K within it of θ; by A V = V T + ρ v e_kᵀ that residual is |ρ s_k|/μ · ‖(K + c·I) v‖, one
+    vector norm per step. Returned is still the Rayleigh–Ritz pair of K on the space (θ_RR ≤
+    θ). None: always ``steps`` solves (the states whose mode is used, so that their snaps do not
+    move with the test). Products and projections use einsum and CHOLMOD, not numpy's BLAS (its
+    threads fight CHOLMOD's).
     """
-    import scipy.linalg
-
     n = matrix.shape[0]
     diagonal = matrix.diagonal()
     upper = matrix.T.tocsr()  # the strictly upper part's products through the transposed lower triangle
@@ -259,7 +268,8 @@ def _shift_invert(matrix, llt, shift, steps=KRYLOV_STEPS):
         return matrix @ x + upper @ x - diagonal * x
 
     steps = min(steps, n)
-    basis = np.empty((steps, n))
+    basis, images = np.empty((steps, n)), np.empty((steps, n))
+    hessenberg = np.zeros((steps, steps))  # column j: A·basis[j] in the basis (Gram–Schmidt's coefficients)
     x = 1.0 + 0.1 * np.random.default_rng(0).standard_normal(n)
     size = 0
     for k in range(steps):
@@ -267,18 +277,43 @@ def _shift_invert(matrix, llt, shift, steps=KRYLOV_STEPS):
             x = llt.solve(basis[k - 1])
         before = float(np.sqrt(np.einsum("i,i->", x, x)))
         for _ in range(2):  # classical Gram–Schmidt, twice
-            x = x - np.einsum("k,kn->n", np.einsum("kn,n->k", basis[:k], x), basis[:k])
+            coefficients = np.einsum("kn,n->k", basis[:k], x)
+            x = x - np.einsum("k,kn->n", coefficients, basis[:k])
+            if k:
+                hessenberg[:k, k - 1] += coefficients
         norm = float(np.sqrt(np.einsum("i,i->", x, x)))
         if not (norm > 1e-10 * before and np.isfinite(norm)):
             break  # an invariant subspace: the Krylov space is complete
         basis[k] = x / norm
+        images[k] = product(basis[k])
         size = k + 1
-    basis = basis[:size]
-    images = np.stack([product(v) for v in basis])
-    projected = np.einsum("kn,ln->kl", basis, images)
+        if stop_residual is not None and 1 < size < steps:
+            hessenberg[k, k - 1] = norm
+            if _lanczos_residual(hessenberg[:k, :k], norm, images[k] + shift * basis[k]) <= stop_residual:
+                break
+    basis, images = basis[:size], images[:size]
+    value, weights = _lowest_ritz(np.einsum("kn,ln->kl", basis, images))
+    return value, np.einsum("k,kn->n", weights, basis)
+
+
+def _lanczos_residual(tridiagonal: np.ndarray, rho: float, shifted_image: np.ndarray) -> float:
+    """‖K y − (1/μ − c) y‖ of the largest Lanczos pair (μ, y = V s) of A = (K + c·I)⁻¹, from
+    T = VᵀAV (symmetrised), ρ = T's next subdiagonal entry and (K + c·I) v of the next vector."""
+    import scipy.linalg
+
+    values, vectors = scipy.linalg.eigh(0.5 * (tridiagonal + tridiagonal.T))
+    mu = float(values[-1])
+    if not mu > 0:
+        return np.inf
+    return abs(rho * float(vectors[-1, -1])) / mu * float(np.sqrt(np.einsum("i,i->", shifted_image, shifted_image)))
+
+
+def _lowest_ritz(projected: np.ndarray):
+    """(smallest eigenvalue, its unit eigenvector) of the projected matrix (symmetrised)."""
+    import scipy.linalg
+
     values, vectors = scipy.linalg.eigh(0.5 * (projected + projected.T))
-    vector = np.einsum("k,kn->n", vectors[:, 0], basis)
-    return float(values[0]), vector
+    return float(values[0]), vectors[:, 0]
 
 
 def _normalised_mode(mode: np.ndarray) -> np.ndarray:

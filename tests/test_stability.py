@@ -9,6 +9,7 @@ import json
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 import deto_newton as dn
 from deto_newton.lattice import build_lattice
@@ -17,8 +18,9 @@ from solvers.assembly import TangentAssembler, Workspace
 from solvers.bonds import bond_state, residual
 from solvers.linalg import Cholmod
 from solvers.problem import EquilibriumProblem
-from solvers.stability import (DEFAULT_RELATIVE_TOLERANCE, DENSE_LIMIT, LDLT_BACKEND, LLT_BACKEND,
-                               NOT_CHECKED, StabilityCertificate, certify)
+from solvers.stability import (DEFAULT_RELATIVE_TOLERANCE, DENSE_LIMIT, KRYLOV_STEPS, LDLT_BACKEND,
+                               LLT_BACKEND, NOT_CHECKED, STOP_RESIDUAL, StabilityCertificate, _shift_invert,
+                               certify)
 
 K0, A = 100.0, 400.0  # kN/mm, 1/mm
 
@@ -115,6 +117,35 @@ def test_sparse_estimate_above_dense_limit_matches_dense(unstable):
     assert cert.min_eigenvalue >= w[0] - 1e-12 * abs(w[0])  # a Rayleigh quotient: an upper bound
     assert np.isclose(cert.min_eigenvalue, w[0], rtol=1e-6)
     assert_eigenpair(problem, u, cert, rtol=1e-5)
+
+
+def test_stable_estimate_stops_at_its_residual_and_unstable_one_uses_every_step():
+    """A stable state's Lanczos stops once its Ritz residual is STOP_RESIDUAL × max K_ii: fewer
+    solves than KRYLOV_STEPS, the same eigenvalue as the full Krylov space to 1e-10 and as
+    eigvalsh to 1e-9, an eigenpair to that residual. An unstable state (whose mode starts the
+    snap) always takes the full space."""
+    for unstable in (False, True):
+        problem = lattice_problem("weak", seed=4, nelx=18, nely=14)
+        u = random_state(problem, 4, strain=0.005) if unstable else random_state(problem, 4, scale=1e-4)
+        ws = Workspace(problem)
+        cert = certify(problem, u, workspace=ws)
+        assert cert.stable is (not unstable)
+        solves = ws.backend_counters(LLT_BACKEND)["solves"]
+        k = dense_true_tangent(problem, u)
+        w = np.linalg.eigvalsh(k)
+        if unstable:
+            assert solves == KRYLOV_STEPS - 1
+            continue
+        assert 0 < solves < KRYLOV_STEPS // 2
+        assert np.isclose(cert.min_eigenvalue, w[0], rtol=1e-9)
+        llt = Cholmod()
+        lower = sp.tril(k, format="csc")
+        llt.factorize(lower, shift=cert.tolerance)
+        full, _ = _shift_invert(lower, llt, cert.tolerance)
+        assert np.isclose(cert.min_eigenvalue, full, rtol=1e-10)
+        v = cert.mode[problem.free_dofs] / np.linalg.norm(cert.mode[problem.free_dofs])
+        scale = np.max(np.abs(np.diag(k)))
+        assert np.linalg.norm(k @ v - cert.min_eigenvalue * v) <= STOP_RESIDUAL * scale
 
 
 # --- closed forms ---------------------------------------------------------------------------------
