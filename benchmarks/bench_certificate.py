@@ -6,7 +6,7 @@ weak): the state of one cold analysis (full-load continuation), the certificate'
 K + tol·I, and on that one factor, one after the other, shift-invert Lanczos with the stop
 (``solvers.stability.STOP_RESIDUAL``, what ``certify`` does on a stable state) and without it
 (all KRYLOV_STEPS). Prints the solves and seconds of each, the ratio of the seconds, the two
-Ritz values and their relative difference, and the seconds of the factorisation for scale.
+Ritz values and their relative difference, and the seconds of one numeric factorisation for scale.
 
 Run: OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/bench_certificate.py [--nelx 300 --nely 100]
      [--design runs/three_support_top-weak/design.npz]
@@ -43,8 +43,9 @@ def measure(scene, chi) -> dict:
     scale = float(np.max(np.abs(diagonal)))
     tolerance = stability.DEFAULT_RELATIVE_TOLERANCE * scale
     llt = Cholmod()
+    llt.factorize(matrix, shift=tolerance)  # with the symbolic analysis
     t0 = time.perf_counter()
-    llt.factorize(matrix, shift=tolerance)
+    llt.factorize(matrix, shift=tolerance)  # numeric only, for scale
     row = {"particles": problem.n_particles, "stable": analysis.stable, "factorisation_s": time.perf_counter() - t0}
     for name, stop in (("stopped", stability.STOP_RESIDUAL * scale), ("full", None)):
         solves, t0 = llt.solves, time.perf_counter()

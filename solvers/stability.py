@@ -26,9 +26,10 @@ with its mode:
    eigenvalues at the bottom of a stable void-heavy spectrum it is only within about tol of
    λ_min, and its mode is a mixture of void-particle motions. A stable state's estimate stops
    once its Lanczos residual is :data:`STOP_RESIDUAL` × max K_ii (its mode is only reported):
-   on the ten paper runs' uniform designs at their own size that is 6–14 of the 19 solves, the
-   value within 1e-10 (relative) of the full space's, while the main job's void-heavy final
-   design never meets it and takes all of them (``benchmarks/bench_certificate.py``). An
+   on the ten paper runs' uniform designs that is 6–14 of the 19 solves at their own size and
+   7–13 at 89,874 particles, the value within 2e-10 (relative) of the full space's, while the
+   main job's void-heavy final design never meets it and takes all of them
+   (``benchmarks/bench_certificate.py``). An
    unstable state's mode starts the snap, so it always takes the full space: trajectories do
    not depend on the stop.
 
