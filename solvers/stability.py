@@ -78,7 +78,7 @@ DENSE_LIMIT = 64  # free DOFs up to which the smallest eigenpair comes from a de
 LLT_BACKEND = "cholmod-certificate"
 LDLT_BACKEND = "cholmod-certificate-ldlt"
 KRYLOV_STEPS = 20  # solves of the smallest-eigenpair estimate above DENSE_LIMIT, at most
-STOP_RESIDUAL = 1e-10  # × max K_ii: a stable state's estimate stops at this Ritz residual
+STOP_RESIDUAL = 1e-10  # × max K_ii: a stable state's estimate stops at this Lanczos residual
 _BRACKET_RATIO = 4.0  # an unstable state's shift c is bracketed to |λ_min| < c ≤ 4·(bracket's lower end)
 
 

@@ -120,7 +120,7 @@ def test_sparse_estimate_above_dense_limit_matches_dense(unstable):
 
 
 def test_stable_estimate_stops_at_its_residual_and_unstable_one_uses_every_step():
-    """A stable state's Lanczos stops once its Ritz residual is STOP_RESIDUAL × max K_ii: fewer
+    """A stable state's Lanczos stops once its Lanczos residual is STOP_RESIDUAL × max K_ii: fewer
     solves than KRYLOV_STEPS, the same eigenvalue as the full Krylov space to 1e-10 and as
     eigvalsh to 1e-9, an eigenpair to that residual. An unstable state (whose mode starts the
     snap) always takes the full space."""
