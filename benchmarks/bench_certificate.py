@@ -1,9 +1,9 @@
-"""The smallest-eigenpair estimate of a stable state: stopped at its Ritz residual against the full Krylov space.
+"""The smallest-eigenpair estimate of a stable state: stopped at its Lanczos residual against the full Krylov space.
 
 For each (case, material) the paper uses, at the case's size or ``--nelx/--nely``, with uniform
 χ = the case's volume fraction (or ``--design FILE``: a design.npz's χ on three_support_top,
 weak): the state of one cold analysis (full-load continuation), the certificate's factor of
-K + tol·I, and on that one factor, one after the other, shift-invert Lanczos with the stop
+K + tol·I (``certify``'s own, without its estimate), and on that one factor, one after the other, shift-invert Lanczos with the stop
 (``solvers.stability.STOP_RESIDUAL``, what ``certify`` does on a stable state) and without it
 (all KRYLOV_STEPS). Prints the solves and seconds of each, the ratio of the seconds, the two
 Ritz values and their relative difference, and the seconds of one numeric factorisation for scale.
@@ -31,19 +31,16 @@ def measure(scene, chi) -> dict:
     """One row: the two estimates on one factor of the state of a cold analysis."""
     import deto_newton as dn
     from solvers import stability
-    from solvers.assembly import Workspace, block_coefficients
-    from solvers.bonds import bond_forces, bond_state
+    from solvers.assembly import Workspace
     from solvers.linalg import Cholmod
 
     analysis = dn.analyze(scene, chi, protocol="continuation")
     problem = dn.equilibrium_problem(scene, chi)
-    state = bond_state(problem, analysis.displacements.ravel())
-    coefficients = block_coefficients(problem, state, bond_forces(problem, state), projected=False)
-    matrix, diagonal = stability._lower_tangent(Workspace(problem), problem, coefficients)
+    u = analysis.displacements.ravel()
+    workspace, llt = Workspace(problem), Cholmod()
+    tolerance = stability.certify(problem, u, workspace=workspace, llt=llt, estimate_eigenvalue=False).tolerance
+    matrix, diagonal = stability.true_tangent(workspace, problem, u)
     scale = float(np.max(np.abs(diagonal)))
-    tolerance = stability.DEFAULT_RELATIVE_TOLERANCE * scale
-    llt = Cholmod()
-    llt.factorize(matrix, shift=tolerance)  # with the symbolic analysis
     t0 = time.perf_counter()
     llt.factorize(matrix, shift=tolerance)  # numeric only, for scale
     row = {"particles": problem.n_particles, "stable": analysis.stable, "factorisation_s": time.perf_counter() - t0}

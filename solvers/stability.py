@@ -66,6 +66,7 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 
 from .assembly import Workspace, block_coefficients
@@ -146,9 +147,7 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
     else:
         workspace.check(problem)
 
-    state = bond_state(problem, u)
-    coefficients = block_coefficients(problem, state, bond_forces(problem, state), projected=False)
-    matrix, diagonal = _lower_tangent(workspace, problem, coefficients)
+    matrix, diagonal = true_tangent(workspace, problem, u)
     if not np.all(np.isfinite(matrix.data)):
         return StabilityCertificate(None, None, None, None, 0.0, "non-finite", time.perf_counter() - t0)
     scale = float(np.max(np.abs(diagonal)))
@@ -177,6 +176,14 @@ def certify(problem: EquilibriumProblem, u: np.ndarray, *, workspace: Workspace 
 
 
 # --- pieces ----------------------------------------------------------------------------------
+
+def true_tangent(workspace: Workspace, problem: EquilibriumProblem, u: np.ndarray):
+    """(lower-triangle CSC of the true tangent at ``u`` (2N,), its diagonal), kN/mm: every bond
+    block unprojected, grounding springs included; the matrix the certificate factors."""
+    state = bond_state(problem, u)
+    return _lower_tangent(workspace, problem,
+                          block_coefficients(problem, state, bond_forces(problem, state), projected=False))
+
 
 def _lower_tangent(workspace: Workspace, problem: EquilibriumProblem, coefficients):
     """(lower-triangle CSC of the true tangent, its diagonal), a matrix object of its own."""
@@ -209,8 +216,6 @@ def _smallest_eigenpair(matrix, llt, tolerance, negatives, scale):
     """(λ_min, its eigenvector on the free DOFs) of the true tangent, (None, None) if not found."""
     n = matrix.shape[0]
     if n <= DENSE_LIMIT:
-        import scipy.linalg
-
         lower = matrix.toarray()
         dense = lower + np.tril(lower, -1).T
         values, vectors = scipy.linalg.eigh(dense, subset_by_index=[0, 0])
@@ -300,8 +305,6 @@ def _shift_invert(matrix, llt, shift, steps=KRYLOV_STEPS, stop_residual=None):
 def _lanczos_residual(tridiagonal: np.ndarray, rho: float, shifted_image: np.ndarray) -> float:
     """‖K y − (1/μ − c) y‖ of the largest Lanczos pair (μ, y = V s) of A = (K + c·I)⁻¹, from
     T = VᵀAV (symmetrised), ρ = T's next subdiagonal entry and (K + c·I) v of the next vector."""
-    import scipy.linalg
-
     values, vectors = scipy.linalg.eigh(0.5 * (tridiagonal + tridiagonal.T))
     mu = float(values[-1])
     if not mu > 0:
@@ -311,8 +314,6 @@ def _lanczos_residual(tridiagonal: np.ndarray, rho: float, shifted_image: np.nda
 
 def _lowest_ritz(projected: np.ndarray):
     """(smallest eigenvalue, its unit eigenvector) of the projected matrix (symmetrised)."""
-    import scipy.linalg
-
     values, vectors = scipy.linalg.eigh(0.5 * (projected + projected.T))
     return float(values[0]), vectors[:, 0]
 
