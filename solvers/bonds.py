@@ -35,16 +35,20 @@ class Kinematics(NamedTuple):
     vy: np.ndarray  # (M,) the same, y
     length: np.ndarray  # (M,) current length, mm (off: the rest length)
     delta: np.ndarray  # (M,) elongation δ, mm
+    stacked: np.ndarray  # (2M,) [vx; vy] in one array: vx and vy are its halves (views)
 
 
 class BondGeometry:
     """The undeformed bonds of one problem, precomputed once, and their kinematics at any u.
 
     Holds the ends i, j, the undeformed bond vectors d0 = x_j − x_i and unit vectors n0 by
-    component (contiguous, for the hot paths), and with ``incidence=True`` the sparse (N, M)
-    incidence matrix (+1 at (j, b), −1 at (i, b)) and its transpose, which gather bond
-    differences and scatter bond forces faster than ``take`` / ``bincount`` (damped dynamics).
-    Both ways give bit-identical differences (±1 products are exact).
+    component (contiguous, for the hot paths), and with ``incidence=True`` two sparse matrices
+    that gather bond differences and scatter bond forces faster than ``take`` / ``bincount``
+    (damped dynamics): ``gather`` (2M, 2N) takes the interleaved u to the stacked differences
+    [x; y] (+1 at u_j, −1 at u_i), ``spread`` = gatherᵀ (2N, 2M) takes stacked bond forces
+    [f_x; f_y] to the interleaved nodal sums, one product each way for both components. Both ways
+    give bit-identical differences (±1 products are exact); ``spread`` sums each DOF's bonds in
+    bond order.
     """
 
     def __init__(self, problem: EquilibriumProblem, incidence: bool = False):
@@ -53,14 +57,16 @@ class BondGeometry:
         self.j = np.ascontiguousarray(problem.bonds[:, 1], dtype=np.intp)
         # np.take is several times faster than fancy indexing of (N, 2) rows
         d0 = np.take(problem.positions, self.j, axis=0) - np.take(problem.positions, self.i, axis=0)
-        self.d0x, self.d0y = d0[:, 0].copy(), d0[:, 1].copy()
-        self.incidence = self.incidence_t = None
+        self.d0 = np.concatenate([d0[:, 0], d0[:, 1]])  # (2M,) stacked [x; y]
+        m = len(self.i)
+        self.d0x, self.d0y = self.d0[:m], self.d0[m:]
+        self.gather = self.spread = None
         if incidence:
-            n, m = problem.n_particles, len(self.i)
-            bonds = np.arange(m)
-            self.incidence = sp.csr_matrix(
-                (np.r_[np.ones(m), -np.ones(m)], (np.r_[self.j, self.i], np.r_[bonds, bonds])), shape=(n, m))
-            self.incidence_t = self.incidence.T.tocsr()
+            n, bonds, ones = problem.n_particles, np.arange(m), np.ones(m)
+            rows = np.r_[bonds, bonds, bonds + m, bonds + m]
+            columns = np.r_[2 * self.j, 2 * self.i, 2 * self.j + 1, 2 * self.i + 1]
+            self.gather = sp.csr_matrix((np.r_[ones, -ones, ones, -ones], (rows, columns)), shape=(2 * m, 2 * n))
+            self.spread = self.gather.T.tocsr()
 
     @cached_property
     def n0x(self) -> np.ndarray:
@@ -76,20 +82,32 @@ class BondGeometry:
         """(M, 2) undeformed unit bond vectors (the frozen directions with geometric nonlinearity off)."""
         return np.column_stack([self.n0x, self.n0y])
 
-    def differences(self, values: np.ndarray) -> np.ndarray:
-        """(M,) values[j] − values[i] for an (N,) array."""
-        if self.incidence_t is not None:
-            return self.incidence_t @ values
-        return values.take(self.j) - values.take(self.i)
+    @cached_property
+    def n0_stacked(self) -> np.ndarray:
+        """(2, M) undeformed unit bond vectors, [x; y]."""
+        return np.stack([self.n0x, self.n0y])
+
+    def differences(self, u: np.ndarray) -> np.ndarray:
+        """(2M,) u_j − u_i of every bond for an interleaved (2N,) u, stacked [x; y]."""
+        if self.gather is not None:
+            return self.gather @ u
+        m = len(self.i)
+        stacked = np.empty(2 * m)
+        for component, half in enumerate((stacked[:m], stacked[m:])):
+            values = u[component::2]
+            np.subtract(values.take(self.j), values.take(self.i), out=half)
+        return stacked
 
     def scatter(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
         """(2N,) Σ over bonds of +f at end j and −f at end i (f by component, (M,) each)."""
-        if self.incidence is None:
-            return scatter_ends(self.i, self.j, self.problem.n_particles, fx, fy)
-        g = np.empty(self.problem.n_dofs)
-        g[0::2] = self.incidence @ fx
-        g[1::2] = self.incidence @ fy
-        return g
+        return self.scatter_stacked(np.concatenate([fx, fy]))
+
+    def scatter_stacked(self, forces: np.ndarray) -> np.ndarray:
+        """:meth:`scatter` of the stacked (2M,) [f_x; f_y]: one product with ``spread``."""
+        if self.spread is not None:
+            return self.spread @ forces
+        m = len(self.i)
+        return scatter_ends(self.i, self.j, self.problem.n_particles, forces[:m], forces[m:])
 
     def kinematics(self, u: np.ndarray, work: tuple | None = None) -> Kinematics:
         """Bond vectors, lengths and elongations at displacement u (2N,).
@@ -101,8 +119,9 @@ class BondGeometry:
         stored regression numbers were made with.
         """
         p = self.problem
-        vx = self.differences(u[0::2])
-        vy = self.differences(u[1::2])
+        stacked = self.differences(u)
+        m = len(self.i)
+        vx, vy = stacked[:m], stacked[m:]
         if not p.geometric_nonlinearity:
             if work is None:
                 delta = self.n0x * vx + self.n0y * vy
@@ -110,19 +129,18 @@ class BondGeometry:
                 buffer, delta = work
                 np.multiply(self.n0x, vx, out=delta)
                 np.add(delta, np.multiply(self.n0y, vy, out=buffer), out=delta)
-            return Kinematics(vx, vy, p.rest_lengths, delta)
-        vx += self.d0x
-        vy += self.d0y
+            return Kinematics(vx, vy, p.rest_lengths, delta, stacked)
+        stacked += self.d0
         if work is None:
             length = np.hypot(vx, vy)
-            return Kinematics(vx, vy, length, length - p.rest_lengths)
+            return Kinematics(vx, vy, length, length - p.rest_lengths, stacked)
         length, delta = work
         np.multiply(vx, vx, out=length)
         np.multiply(vy, vy, out=delta)
         np.add(length, delta, out=length)
         np.sqrt(length, out=length)
         np.subtract(length, p.rest_lengths, out=delta)
-        return Kinematics(vx, vy, length, delta)
+        return Kinematics(vx, vy, length, delta, stacked)
 
     def state(self, u: np.ndarray) -> BondState:
         """:class:`BondState` at displacement u (2N,): δ, length and the force directions."""

@@ -20,8 +20,8 @@ class ForceField:
     Works on a flat (2N,) displacement vector. Bond kinematics are those of
     :class:`solvers.bonds.BondGeometry`, evaluated on x and y components separately, in
     preallocated (M,) work buffers (a single ForceField is not thread-safe).
-    ``accumulate="sparse"`` gathers bond vectors with the (M, N) transposed incidence matrix
-    and scatters bond forces with the (N, M) incidence matrix; ``"bincount"`` uses ``take``
+    ``accumulate="sparse"`` gathers bond vectors and scatters bond forces with one sparse
+    product each (BondGeometry's ``gather`` and ``spread``); ``"bincount"`` uses ``take``
     and ``np.bincount``. Sparse is the faster at every size benchmarked
     (benchmarks/bench_dynamics.py) and the default.
     """
@@ -49,16 +49,17 @@ class ForceField:
         """(g = ∂U/∂u (2N,), strain energy U or nan) at displacement u."""
         p, geometry = self.problem, self.geometry
         k = geometry.kinematics(u, self.buffers)
+        pairs = k.stacked.reshape(2, -1)  # [x; y] rows, overwritten by the bond forces' components
         if p.geometric_nonlinearity:
             scale = p.potential.force(k.delta)
             np.multiply(scale, p.kappa, out=scale)
             np.divide(scale, k.length, out=scale)  # tension / current length
-            g = geometry.scatter(np.multiply(k.vx, scale, out=k.vx), np.multiply(k.vy, scale, out=k.vy))
+            np.multiply(pairs, scale, out=pairs)
         else:
             tension = p.potential.force(k.delta)
             np.multiply(tension, p.kappa, out=tension)
-            g = geometry.scatter(np.multiply(tension, geometry.n0x, out=k.vx),
-                                 np.multiply(tension, geometry.n0y, out=k.vy))
+            np.multiply(geometry.n0_stacked, tension, out=pairs)
+        g = geometry.scatter_stacked(k.stacked)
         energy = math.nan
         if with_energy:
             energy = dot(p.kappa, p.potential.energy(k.delta)) + grounding_energy(p, u, self.free_mask)

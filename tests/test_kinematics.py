@@ -81,8 +81,14 @@ def test_gather_and_scatter_agree_between_incidence_and_take():
     u = random_u(problem, 3)
     sparse, plain = BondGeometry(problem, incidence=True), BondGeometry(problem)
     assert np.array_equal(sparse.state(u).delta, plain.state(u).delta)
-    fx, fy = np.random.default_rng(4).standard_normal((2, len(problem.bonds)))
+    assert np.array_equal(sparse.differences(u), plain.differences(u))
+    i, j = problem.bonds[:, 0], problem.bonds[:, 1]
+    m = len(i)
+    np.testing.assert_array_equal(plain.differences(u)[:m], u[2 * j] - u[2 * i])  # stacked [x; y]
+    np.testing.assert_array_equal(plain.differences(u)[m:], u[2 * j + 1] - u[2 * i + 1])
+    fx, fy = np.random.default_rng(4).standard_normal((2, m))
     np.testing.assert_allclose(sparse.scatter(fx, fy), plain.scatter(fx, fy), rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(sparse.scatter_stacked(np.r_[fx, fy]), sparse.scatter(fx, fy))
 
 
 @pytest.mark.parametrize("accumulate", ["sparse", "bincount"])
