@@ -1,7 +1,11 @@
 """Damped dynamics (quick-min, FIRE) against sparse Newton: cost per step, and accuracy per second.
 
 1. Seconds per step of each damped solver at N = 2,685 (90 × 30) and ~25,000 (274 × 92),
-   with bond forces accumulated by the sparse incidence matrix (the default) or np.bincount.
+   with bond forces accumulated by the sparse incidence matrix (the default) or np.bincount;
+   and the gather and scatter of one force evaluation, the stacked products the solvers use
+   (solvers.bonds.BondGeometry: one product each way for both components) against the
+   per-component incidence products they used before (two each way, on strided halves of u
+   and g), timed alternately in the same run.
 2. The default case three_support_top (90 × 30, weak k0 = 100, a = 400, χ = 0.3, imposed
    −0.4 mm) with the paper's parameters (dt 0.02 µs, dmax 0.02 mm, m 1 mg, etol 1e-8,
    rate 1e-4 mm/µs): the energy error each damped solver reaches and its time, beside the
@@ -19,6 +23,7 @@ import argparse
 import time
 
 import numpy as np
+import scipy.sparse as sp
 
 from _cases import three_support_top_problem
 from solvers import fire, newton, quickmin
@@ -51,6 +56,54 @@ def per_step_table(sizes):
             print(f"{size:>8} {problem.n_particles:>9} {len(problem.bonds):>7} {solver:>9} "
                   f"{t['sparse'] * 1e6:>10.1f} {t['bincount'] * 1e6:>12.1f} {faster:>9}")
     print()
+    print("== gather + scatter of one force evaluation (best of 7 alternating rounds) ==")
+    print(f"{'size':>8} {'particles':>9} {'stacked us':>11} {'per-component us':>17} {'ratio':>6} {'same':>5}")
+    for size in sizes:
+        nelx, nely = (int(v) for v in size.split("x"))
+        problem, _ = three_support_top_problem(nelx, nely)
+        stacked, per_component = gather_scatter_pair(problem)
+        same = np.array_equal(stacked(), per_component())
+        best = {stacked: np.inf, per_component: np.inf}
+        repeats = max(20, int(2e7 / len(problem.bonds) / 10))
+        for _ in range(7):
+            for f in best:
+                t0 = time.perf_counter()
+                for _ in range(repeats):
+                    f()
+                best[f] = min(best[f], (time.perf_counter() - t0) / repeats)
+        print(f"{size:>8} {problem.n_particles:>9} {best[stacked] * 1e6:>11.1f} {best[per_component] * 1e6:>17.1f} "
+              f"{best[per_component] / best[stacked]:>6.2f} {str(same):>5}")
+    print()
+
+
+def gather_scatter_pair(problem):
+    """Two functions from one random state u: bond vectors d0 + (u_j − u_i) gathered and scattered
+    back to the particles, by the stacked products and by per-component incidence products."""
+    from solvers.bonds import BondGeometry
+
+    geometry = BondGeometry(problem, incidence=True)
+    n, m = problem.n_particles, len(geometry.i)
+    bonds = np.arange(m)
+    incidence = sp.csr_matrix((np.r_[np.ones(m), -np.ones(m)], (np.r_[geometry.j, geometry.i], np.r_[bonds, bonds])),
+                              shape=(n, m))
+    incidence_t = incidence.T.tocsr()
+    u = 1e-3 * np.random.default_rng(0).standard_normal(problem.n_dofs)
+
+    def stacked():
+        vectors = geometry.gather @ u
+        vectors += geometry.d0
+        return geometry.spread @ vectors
+
+    def per_component():
+        vx, vy = incidence_t @ u[0::2], incidence_t @ u[1::2]
+        vx += geometry.d0x
+        vy += geometry.d0y
+        g = np.empty(problem.n_dofs)
+        g[0::2] = incidence @ vx
+        g[1::2] = incidence @ vy
+        return g
+
+    return stacked, per_component
 
 
 def cold_newton(problem, **options):
