@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
@@ -42,7 +41,7 @@ def child(mode: str, protocol: str) -> None:
 
 def run(mode: str, protocol: str) -> dict:
     out = subprocess.run([sys.executable, __file__, "--child", mode, protocol], check=True, capture_output=True,
-                         text=True, env=dict(os.environ))
+                         text=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 

@@ -98,12 +98,9 @@ class BondGeometry:
             np.subtract(values.take(self.j), values.take(self.i), out=half)
         return stacked
 
-    def scatter(self, fx: np.ndarray, fy: np.ndarray) -> np.ndarray:
-        """(2N,) Σ over bonds of +f at end j and −f at end i (f by component, (M,) each)."""
-        return self.scatter_stacked(np.concatenate([fx, fy]))
-
-    def scatter_stacked(self, forces: np.ndarray) -> np.ndarray:
-        """:meth:`scatter` of the stacked (2M,) [f_x; f_y]: one product with ``spread``."""
+    def scatter(self, forces: np.ndarray) -> np.ndarray:
+        """(2N,) Σ over bonds of +f at end j and −f at end i, f the stacked (2M,) [f_x; f_y]:
+        one product with ``spread``, or ``np.bincount`` without the incidence matrices."""
         if self.spread is not None:
             return self.spread @ forces
         m = len(self.i)

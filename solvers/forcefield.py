@@ -18,12 +18,12 @@ class ForceField:
     """Per-step force and energy evaluation with every index array precomputed.
 
     Works on a flat (2N,) displacement vector. Bond kinematics are those of
-    :class:`solvers.bonds.BondGeometry`, evaluated on x and y components separately, in
+    :class:`solvers.bonds.BondGeometry`, the bond vectors stacked [x; y], lengths and δ in
     preallocated (M,) work buffers (a single ForceField is not thread-safe).
     ``accumulate="sparse"`` gathers bond vectors and scatters bond forces with one sparse
     product each (BondGeometry's ``gather`` and ``spread``); ``"bincount"`` uses ``take``
-    and ``np.bincount``. Sparse is the faster at every size benchmarked
-    (benchmarks/bench_dynamics.py) and the default.
+    and ``np.bincount``. Sparse is the default: the faster at the paper's size, about equal at
+    25,162 particles (benchmarks/bench_dynamics.py; benchmarks/README.md).
     """
 
     problem: EquilibriumProblem
@@ -59,7 +59,7 @@ class ForceField:
             tension = p.potential.force(k.delta)
             np.multiply(tension, p.kappa, out=tension)
             np.multiply(geometry.n0_stacked, tension, out=pairs)
-        g = geometry.scatter_stacked(k.stacked)
+        g = geometry.scatter(k.stacked)
         energy = math.nan
         if with_energy:
             energy = dot(p.kappa, p.potential.energy(k.delta)) + grounding_energy(p, u, self.free_mask)

@@ -10,7 +10,7 @@ from deto_newton.lattice import build_lattice
 from deto_newton.potentials import get_potential
 from solvers.assembly import block_coefficients, tangent_product
 from solvers.bonds import (BondGeometry, add_grounding_force, bond_state, grounding_energy, internal_forces,
-                           strain_energy)
+                           scatter_ends, strain_energy)
 from solvers.forcefield import ForceField
 from solvers.problem import EquilibriumProblem
 
@@ -87,8 +87,9 @@ def test_gather_and_scatter_agree_between_incidence_and_take():
     np.testing.assert_array_equal(plain.differences(u)[:m], u[2 * j] - u[2 * i])  # stacked [x; y]
     np.testing.assert_array_equal(plain.differences(u)[m:], u[2 * j + 1] - u[2 * i + 1])
     fx, fy = np.random.default_rng(4).standard_normal((2, m))
-    np.testing.assert_allclose(sparse.scatter(fx, fy), plain.scatter(fx, fy), rtol=0, atol=1e-15)
-    np.testing.assert_array_equal(sparse.scatter_stacked(np.r_[fx, fy]), sparse.scatter(fx, fy))
+    np.testing.assert_allclose(sparse.scatter(np.r_[fx, fy]), plain.scatter(np.r_[fx, fy]), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(plain.scatter(np.r_[fx, fy]),  # +f at j, −f at i, by component
+                               scatter_ends(i, j, problem.n_particles, fx, fy), rtol=0, atol=0)
 
 
 @pytest.mark.parametrize("accumulate", ["sparse", "bincount"])
